@@ -1,0 +1,34 @@
+"""Small tensor helpers shared by the modules (not part of the public API)."""
+
+from __future__ import annotations
+
+import torch
+
+
+def gather_neighbors(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """Gather per-agent rows for each neighbour slot.
+
+    Args:
+        values: ``[*B, n_pool, D]`` features of the agents that neighbours index into.
+        index: ``[*B, n, K]`` int64 indices into ``n_pool``.
+
+    Returns:
+        ``[*B, n, K, D]``.
+    """
+    batch = index.shape[:-2]
+    n, k = index.shape[-2:]
+    flat_values = values.reshape(-1, values.shape[-2], values.shape[-1])
+    flat_index = index.reshape(-1, n * k, 1).expand(-1, -1, values.shape[-1])
+    out = torch.gather(flat_values, 1, flat_index)
+    return out.reshape(*batch, n, k, values.shape[-1])
+
+
+def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> torch.nn.Sequential:
+    """A ReLU MLP with ``layers`` linear layers (``layers >= 1``)."""
+    mods: list[torch.nn.Module] = []
+    dim = in_dim
+    for _ in range(layers - 1):
+        mods += [torch.nn.Linear(dim, hidden), torch.nn.ReLU()]
+        dim = hidden
+    mods.append(torch.nn.Linear(dim, out_dim))
+    return torch.nn.Sequential(*mods)

@@ -1,0 +1,79 @@
+"""Per-agent LSTM with a carried hidden state (paper Eq. 10).
+
+torchrl's ``LSTMModule`` is not agent-dimension aware (pytorch/rl#2911) and its primer assumes
+a single reset key, so this module flattens ``[*B, n]`` into the batch of an ``nn.LSTMCell``.
+The state ``(h, c)`` the agent had when it acted is stored with the transition (R2D2's "stored
+state"), so a loss can recompute one step from single transitions.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import Composite, Unbounded
+
+
+class _LSTMCellNet(nn.Module):
+    def __init__(self, in_dim: int, hidden: int):
+        super().__init__()
+        self.cell = nn.LSTMCell(in_dim, hidden)
+
+    def forward(
+        self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        lead = x.shape[:-1]
+        h1, c1 = self.cell(x.reshape(-1, x.shape[-1]), (h.reshape(-1, h.shape[-1]), c.reshape(-1, c.shape[-1])))
+        h1 = h1.reshape(*lead, -1)
+        c1 = c1.reshape(*lead, -1)
+        return h1, h1, c1
+
+
+class MultiAgentLSTM(TensorDictModule):
+    """One LSTM step per agent: ``h_j^t, c_j^t = LSTM(e(o_j^t), h_j^{t-1}, c_j^{t-1})``.
+
+    Reads ``(group, "embedding")``, ``(group, "lstm_h")``, ``(group, "lstm_c")``; writes
+    ``(group, "hidden")`` and the carried state to ``("next", group, "lstm_h")`` /
+    ``("next", group, "lstm_c")`` (torchrl's recurrent-state convention: the collector's
+    ``step_mdp`` moves it to the root for the next step). Add :meth:`make_primer` to the env so
+    that resets write zero states (episode start, paper Eq. 10).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> lstm = MultiAgentLSTM(in_dim=8, hidden=16, group="red")
+        >>> td = TensorDict({"red": {"embedding": torch.randn(3, 4, 8),
+        ...     "lstm_h": torch.zeros(3, 4, 16), "lstm_c": torch.zeros(3, 4, 16)}}, [3])
+        >>> lstm(td)["next", "red", "lstm_h"].shape
+        torch.Size([3, 4, 16])
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: int = 64,
+        *,
+        group: str = "agents",
+        in_keys: list[NestedKey] | None = None,
+        out_keys: list[NestedKey] | None = None,
+    ) -> None:
+        self.group = group
+        self.hidden_size = hidden
+        super().__init__(
+            _LSTMCellNet(in_dim, hidden),
+            in_keys=in_keys or [(group, "embedding"), (group, "lstm_h"), (group, "lstm_c")],
+            out_keys=out_keys
+            or [(group, "hidden"), ("next", group, "lstm_h"), ("next", group, "lstm_c")],
+        )
+
+    def make_primer(self, n_agents: int):
+        """A ``TensorDictPrimer`` that puts zero ``(h, c)`` for ``n_agents`` agents in the
+        tensordict at every (partial) reset."""
+        from torchrl.envs import TensorDictPrimer
+
+        spec = Unbounded(shape=(n_agents, self.hidden_size))
+        return TensorDictPrimer(
+            Composite({self.group: Composite(lstm_h=spec, lstm_c=spec.clone())}),
+            expand_specs=True,
+        )

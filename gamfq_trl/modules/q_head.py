@@ -1,0 +1,64 @@
+"""Q head Q(s_j, ., a~_j): one value per action of agent j given its state and mean action."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import nn
+
+from gamfq_trl.modules._utils import mlp
+
+
+class _QNet(nn.Module):
+    def __init__(self, in_dim: int, hidden: int, n_actions: int, layers: int):
+        super().__init__()
+        self.net = mlp(in_dim, hidden, n_actions, layers)
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat(inputs, dim=-1))
+
+
+class QHead(TensorDictModule):
+    """``Q(s_j, a_j, a~_j)`` for every action ``a_j`` (paper Eq. 16): an MLP over the agent's
+    state features concatenated with its mean action.
+
+    Args:
+        state_dim: size of ``state_key`` (the LSTM hidden state by default).
+        n_actions: number of discrete actions.
+        mean_action: feed ``(group, "mean_action")`` (``False`` gives independent Q-learning).
+
+    Reads ``(group, "hidden")`` [and ``(group, "mean_action")``]; writes
+    ``(group, "action_value")`` ``[*B, n, A]``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> q = QHead(state_dim=16, n_actions=21, group="red")
+        >>> td = TensorDict({"red": {"hidden": torch.randn(2, 5, 16),
+        ...     "mean_action": torch.zeros(2, 5, 21)}}, [2])
+        >>> q(td)["red", "action_value"].shape
+        torch.Size([2, 5, 21])
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        n_actions: int,
+        hidden: int = 64,
+        *,
+        layers: int = 2,
+        mean_action: bool = True,
+        group: str = "agents",
+        state_key: NestedKey | None = None,
+        out_key: NestedKey | None = None,
+    ) -> None:
+        in_keys = [state_key or (group, "hidden")]
+        if mean_action:
+            in_keys.append((group, "mean_action"))
+        in_dim = state_dim + (n_actions if mean_action else 0)
+        super().__init__(
+            _QNet(in_dim, hidden, n_actions, layers),
+            in_keys=in_keys,
+            out_keys=[out_key or (group, "action_value")],
+        )

@@ -1,0 +1,195 @@
+"""Mean-field DQN loss (paper Eq. 16-17) for one agent group."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import distance_loss
+
+from gamfq_trl.modules.exploration import boltzmann_probs
+
+TARGETS = ("boltzmann", "double", "max")
+
+
+class MeanFieldDQNLoss(LossModule):
+    """TD loss of a mean-field Q network ``Q(s_j, a_j, a~_j)`` over all agents of one group.
+
+    The whole ``q_network`` (encoder -> LSTM step from the stored state -> message -> GAT ->
+    hard attention -> mean action -> Q head, or any subset) is re-run inside the loss on the
+    sampled transitions, so the TD error reaches every parameter that shapes the mean action:
+    the GAT and the Gumbel hard attention are trained by it (the authors' code never trained
+    them). The target network is a delayed copy made with ``convert_to_functional``; update it
+    with ``torchrl.objectives.SoftUpdate(loss, tau=0.005)``.
+
+    Target (Eq. 17): ``y = r + gamma (1 - terminated) v(s')`` with
+
+    * ``target="boltzmann"`` (default, Eq. 17): ``v = sum_a pi(a | s', a~') Q_target(s', a, a~')``
+      where ``pi`` is the Boltzmann policy of the online network at ``self.temperature`` (the
+      acting temperature; the training loop keeps it in sync). ``temperature -> 0`` gives
+      double DQN.
+    * ``target="double"``: ``Q_target(s', argmax_a Q(s', a, a~'), a~')`` (the reference code).
+    * ``target="max"``: ``max_a Q_target(s', a, a~')``.
+
+    We compute the target here rather than through torchrl's ``ValueEstimators`` because the
+    Boltzmann expectation of Eq. 17 is not one of them.
+
+    Agents are masked with the alive mask of the step they acted in (``(group, "mask")``);
+    the death transition is kept as a real terminal transition.
+
+    Args:
+        q_network: a TensorDictModule writing ``action_value`` ``[*B, n, A]``.
+        gamma: discount (0.95 in the paper).
+        loss_function: ``"smooth_l1"`` (Huber, default), ``"l2"`` or ``"l1"``.
+        target: one of ``"boltzmann"``, ``"double"``, ``"max"``.
+        temperature: Boltzmann temperature for ``target="boltzmann"``.
+        reward_scale: rewards are multiplied by this (kill rewards of 200 are large).
+        delay_value: keep a target network (default ``True``).
+        group: sets the default keys to ``(group, ...)``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictSequential
+        >>> from gamfq_trl.modules import MeanActionAggregator, QHead
+        >>> g, n, k, a = "red", 4, 3, 5
+        >>> qnet = TensorDictSequential(
+        ...     MeanActionAggregator(group=g),
+        ...     QHead(state_dim=6, n_actions=a, group=g, state_key=(g, "observation")))
+        >>> loss = MeanFieldDQNLoss(qnet, group=g)
+        >>> def step():
+        ...     return {"observation": torch.randn(8, n, 6),
+        ...             "prev_action": torch.eye(a)[torch.randint(a, (8, n))],
+        ...             "neighbor_index": torch.randint(n, (8, n, k)),
+        ...             "neighbor_mask": torch.ones(8, n, k, dtype=torch.bool),
+        ...             "mask": torch.ones(8, n, dtype=torch.bool)}
+        >>> td = TensorDict({g: {**step(), "action": torch.randint(a, (8, n))},
+        ...     "next": {g: {**step(), "reward": torch.randn(8, n, 1),
+        ...                  "terminated": torch.zeros(8, n, 1, dtype=torch.bool)}}}, [8])
+        >>> out = loss(td)
+        >>> out["loss"].backward()
+        >>> sorted(out.keys())
+        ['loss', 'mean_q', 'target_mean']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys this loss reads; change them with :meth:`set_keys`.
+
+        Attributes:
+            action_value: ``[*B, n, A]`` written by the Q network.
+            action: ``[*B, n]`` int64 action taken.
+            reward: ``[*B, n, 1]`` read under ``"next"``.
+            terminated: ``[*B, n, 1]`` read under ``"next"``.
+            mask: ``[*B, n]`` alive when acting; masks the loss.
+            priority: where the per-agent squared TD error is written.
+        """
+
+        action_value: NestedKey = ("agents", "action_value")
+        action: NestedKey = ("agents", "action")
+        reward: NestedKey = ("agents", "reward")
+        terminated: NestedKey = ("agents", "terminated")
+        mask: NestedKey = ("agents", "mask")
+        priority: NestedKey = ("agents", "td_error")
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    q_network: TensorDictModuleBase
+    q_network_params: TensorDictParams
+    target_q_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        q_network: TensorDictModuleBase,
+        *,
+        gamma: float = 0.95,
+        loss_function: str = "smooth_l1",
+        target: str = "boltzmann",
+        temperature: float = 1.0,
+        reward_scale: float = 1.0,
+        delay_value: bool = True,
+        group: str | None = None,
+    ) -> None:
+        super().__init__()
+        if target not in TARGETS:
+            raise ValueError(f"target={target!r} is not one of {TARGETS}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma={gamma} must be in [0, 1]")
+        if loss_function not in ("smooth_l1", "l2", "l1"):
+            raise ValueError(f"loss_function={loss_function!r} must be smooth_l1, l2 or l1")
+        self.delay_value = delay_value
+        self.convert_to_functional(q_network, "q_network", create_target_params=delay_value)
+        self.gamma = gamma
+        self.loss_function = loss_function
+        self.target = target
+        self.temperature = temperature
+        self.reward_scale = reward_scale
+        if group is not None:
+            self.set_keys(
+                action_value=(group, "action_value"),
+                action=(group, "action"),
+                reward=(group, "reward"),
+                terminated=(group, "terminated"),
+                mask=(group, "mask"),
+                priority=(group, "td_error"),
+            )
+        self.loss_mask_key = None  # we mask explicitly with the acting step's alive mask
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        keys = [self.tensor_keys.action, self.tensor_keys.mask]
+        keys += [("next", self.tensor_keys.reward), ("next", self.tensor_keys.terminated)]
+        keys += list(self.q_network.in_keys)
+        keys += [("next", k) for k in self.q_network.in_keys]
+        return list(dict.fromkeys(keys))
+
+    def _q_values(self, td: TensorDictBase, params: TensorDictBase) -> torch.Tensor:
+        td = td.copy()  # shallow: the network writes its intermediate keys here only
+        with params.to_module(self.q_network, preserve_module_state=False):
+            self.q_network(td)
+        return td.get(self.tensor_keys.action_value)
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """Return ``{"loss", "mean_q", "target_mean"}`` for a batch of env steps."""
+        q = self._q_values(tensordict, self.q_network_params)
+        action = tensordict.get(self.tensor_keys.action)
+        chosen = q.gather(-1, action.unsqueeze(-1))  # [*B, n, 1]
+        next_td = tensordict.get("next")
+        with torch.no_grad():
+            target_params = (
+                self.target_q_network_params if self.delay_value else self.q_network_params
+            )
+            next_q_target = self._q_values(next_td, target_params)
+            if self.target == "max":
+                value = next_q_target.max(-1, keepdim=True).values
+            else:
+                next_q = self._q_values(next_td, self.q_network_params)
+                temperature = self.temperature if self.target == "boltzmann" else 0.0
+                probs = boltzmann_probs(next_q, temperature)
+                value = (probs * next_q_target).sum(-1, keepdim=True)
+            reward = next_td.get(self.tensor_keys.reward) * self.reward_scale
+            not_terminal = 1.0 - next_td.get(self.tensor_keys.terminated).to(reward.dtype)
+            target = reward + self.gamma * not_terminal * value
+        mask = tensordict.get(self.tensor_keys.mask).unsqueeze(-1)
+        tensordict.set(
+            self.tensor_keys.priority, (chosen - target).detach().pow(2) * mask, inplace=True
+        )
+        loss = distance_loss(chosen, target, self.loss_function)
+        loss = self._reduce_loss(loss, mask=mask.expand_as(loss), reduction="mean")
+        denom = mask.sum().clamp_min(1)
+        return TensorDict(
+            {
+                "loss": loss,
+                "mean_q": (chosen.detach() * mask).sum() / denom,
+                "target_mean": (target * mask).sum() / denom,
+            },
+            [],
+        )

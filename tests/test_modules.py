@@ -1,0 +1,209 @@
+"""Unit tests of the GAMFQ building blocks: shapes, masks, equivariance, gradients."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential, set_interaction_type
+
+from gamfq_trl.modules import (
+    BoltzmannActionSelector,
+    DirichletMeanAction,
+    GATScheduler,
+    HardAttention,
+    MeanActionAggregator,
+    MessageEncoder,
+    MultiAgentLSTM,
+    ObservationEncoder,
+    QHead,
+    RandomGate,
+)
+
+G, B, N, K, A, OBS = "red", 3, 6, 4, 5, 7
+
+
+def make_td(seed: int = 0) -> TensorDict:
+    gen = torch.Generator().manual_seed(seed)
+    mask = torch.rand(B, N, K, generator=gen) > 0.3
+    return TensorDict(
+        {
+            G: {
+                "observation": torch.randn(B, N, OBS, generator=gen),
+                "prev_action": torch.eye(A)[torch.randint(A, (B, N), generator=gen)],
+                "neighbor_index": torch.randint(N, (B, N, K), generator=gen),
+                "neighbor_mask": mask,
+                "mask": torch.ones(B, N, dtype=torch.bool),
+                "lstm_h": torch.zeros(B, N, 16),
+                "lstm_c": torch.zeros(B, N, 16),
+            }
+        },
+        [B],
+    )
+
+
+def gamfq_net() -> TensorDictSequential:
+    return TensorDictSequential(
+        ObservationEncoder(OBS, 16, group=G),
+        MultiAgentLSTM(16, 16, group=G),
+        MessageEncoder(16, 16, group=G),
+        GATScheduler(16, 16, heads=2, group=G),
+        HardAttention(16, 16, group=G),
+        MeanActionAggregator(group=G, gate_key=(G, "gate")),
+        QHead(16, A, 16, group=G),
+    )
+
+
+def test_pipeline_shapes():
+    td = gamfq_net()(make_td())
+    assert td[G, "action_value"].shape == (B, N, A)
+    assert td[G, "gate"].shape == (B, N, K)
+    assert td[G, "mean_action"].shape == (B, N, A)
+    assert td["next", G, "lstm_h"].shape == (B, N, 16)
+
+
+def test_lstm_state_is_carried():
+    lstm = MultiAgentLSTM(OBS, 16, group=G)
+    td = make_td().set((G, "embedding"), make_td()[G, "observation"])
+    out1 = lstm(td.clone())["next", G, "lstm_h"]
+    td2 = td.clone().set((G, "lstm_h"), out1).set((G, "lstm_c"), torch.ones(B, N, 16))
+    out2 = lstm(td2)["next", G, "lstm_h"]
+    assert not torch.allclose(out1, out2)
+
+
+def test_mean_action_hand_made_neighbourhood():
+    prev = torch.eye(3)[[0, 1, 2, 2]].unsqueeze(0)  # agents' previous actions 0,1,2,2
+    index = torch.tensor([[[1, 2, 3], [0, 0, 0], [0, 1, 3]]])
+    mask = torch.tensor([[[True, True, True], [True, False, False], [False, False, False]]])
+    gate = torch.tensor([[[1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 1.0]]])
+    td = TensorDict(
+        {G: {"prev_action": prev, "neighbor_index": index, "neighbor_mask": mask, "gate": gate}},
+        [1],
+    )
+    uniform = MeanActionAggregator(group=G)(td.clone())[G, "mean_action"][0]
+    torch.testing.assert_close(uniform[0], torch.tensor([0.0, 1 / 3, 2 / 3]))
+    torch.testing.assert_close(uniform[1], torch.tensor([1.0, 0.0, 0.0]))
+    torch.testing.assert_close(uniform[2], torch.zeros(3))  # no neighbour -> zeros
+    gated = MeanActionAggregator(group=G, gate_key=(G, "gate"))(td.clone())[G, "mean_action"][0]
+    torch.testing.assert_close(gated[0], torch.tensor([0.0, 0.5, 0.5]))  # agents 1 and 3
+    torch.testing.assert_close(gated[1], torch.zeros(3))  # gate drops the only neighbour
+    torch.testing.assert_close(gated[2], torch.zeros(3))  # masked slots never count
+
+
+def test_masked_neighbours_never_selected_nor_contribute():
+    td = gamfq_net()(make_td())
+    mask = td[G, "neighbor_mask"]
+    assert (td[G, "gate"][~mask] == 0).all()
+    # changing the previous action of agents only reachable through masked slots changes nothing
+    td2 = make_td()
+    td2[G, "neighbor_mask"][:] = False
+    td2[G, "neighbor_mask"][..., 0] = True
+    agg = MeanActionAggregator(group=G)
+    out = agg(td2.clone())[G, "mean_action"]
+    idx0 = td2[G, "neighbor_index"][..., 0]
+    expected = torch.stack([td2[G, "prev_action"][b][idx0[b]] for b in range(B)])
+    torch.testing.assert_close(out, expected)
+
+
+def test_permutation_equivariance_over_neighbours():
+    net = gamfq_net()
+    td = make_td()
+    perm = torch.randperm(K)
+    td_perm = td.clone()
+    td_perm[G, "neighbor_index"] = td[G, "neighbor_index"][..., perm]
+    td_perm[G, "neighbor_mask"] = td[G, "neighbor_mask"][..., perm]
+    with set_interaction_type("deterministic"), torch.no_grad():
+        out = net(td.clone())
+        out_perm = net(td_perm)
+    torch.testing.assert_close(out[G, "node_feature"], out_perm[G, "node_feature"])
+    torch.testing.assert_close(out[G, "gate"][..., perm], out_perm[G, "gate"])
+    torch.testing.assert_close(out[G, "action_value"], out_perm[G, "action_value"])
+
+
+def test_gradient_reaches_gat_and_attention():
+    net = gamfq_net()
+    td = net(make_td())
+    td[G, "action_value"].pow(2).sum().backward()
+    gat, att = net.module[3], net.module[4]
+    for name, mod in (("gat", gat), ("attention", att), ("message", net.module[2])):
+        grads = [p.grad for p in mod.parameters()]
+        assert all(g is not None for g in grads), name
+        assert sum(g.abs().sum() for g in grads) > 0, name
+
+
+def test_gat_ignores_masked_neighbours():
+    gat = GATScheduler(8, 8, heads=2, group=G)
+    td = TensorDict(
+        {
+            G: {
+                "message": torch.randn(1, 3, 8),
+                "neighbor_index": torch.tensor([[[1, 2], [0, 2], [0, 1]]]),
+                "neighbor_mask": torch.tensor([[[True, False], [True, True], [False, False]]]),
+            }
+        },
+        [1],
+    )
+    out = gat(td.clone())
+    td2 = td.clone()
+    td2[G, "message"][0, 2] = torch.randn(8)  # agent 2 is masked for agents 0 and 2
+    out2 = gat(td2)
+    torch.testing.assert_close(out[G, "node_feature"][0, 0], out2[G, "node_feature"][0, 0])
+    assert out[G, "gat_weight"][0, 0, 2] == 0
+
+
+def test_random_gate_keeps_half():
+    torch.manual_seed(0)
+    td = TensorDict({G: {"neighbor_mask": torch.ones(1, 100, 20, dtype=torch.bool)}}, [1])
+    gate = RandomGate(0.5, group=G)(td)[G, "gate"]
+    assert 0.45 < gate.mean().item() < 0.55
+    with pytest.raises(ValueError, match="p=1.5"):
+        RandomGate(1.5)
+
+
+def test_dirichlet_counts_accumulate_and_sample_mean():
+    torch.manual_seed(0)
+    d = DirichletMeanAction(3, group=G, n_samples=200)
+    prev = torch.eye(3)[[1, 1, 1]].unsqueeze(0)
+    td = TensorDict(
+        {
+            G: {
+                "prev_action": prev,
+                "neighbor_index": torch.tensor([[[1, 2], [0, 2], [0, 1]]]),
+                "neighbor_mask": torch.ones(1, 3, 2, dtype=torch.bool),
+                "dirichlet_counts": torch.zeros(1, 3, 3),
+            }
+        },
+        [1],
+    )
+    counts = torch.zeros(1, 3, 3)
+    for _ in range(10):
+        td[G, "dirichlet_counts"] = counts
+        out = d(td.clone())
+        counts = out["next", G, "dirichlet_counts"]
+    torch.testing.assert_close(counts[0, 0], torch.tensor([0.0, 20.0, 0.0]))
+    mean = out[G, "mean_action"][0, 0]
+    # Dir(1 + c): expected mean (1, 21, 1) / 23
+    torch.testing.assert_close(mean, torch.tensor([1.0, 21.0, 1.0]) / 23, atol=0.03, rtol=0)
+
+
+def test_boltzmann_selector_explores_then_greedy():
+    sel = BoltzmannActionSelector(group=G, temperature_start=100.0, temperature_end=0.0)
+    q = torch.zeros(1, 500, A)
+    q[..., 2] = 1.0
+    td = TensorDict({G: {"action_value": q, "mask": torch.ones(1, 500, dtype=torch.bool)}}, [1])
+    early = sel(td.clone())
+    assert early[G, "action"].unique().numel() == A
+    assert early[G, "action_entropy"].mean() > 0.95 * torch.log(torch.tensor(float(A)))
+    sel.set_progress(1.0)
+    late = sel(td.clone())
+    assert (late[G, "action"] == 2).all()
+    with set_interaction_type("deterministic"):
+        sel.set_progress(0.0)
+        assert (sel(td.clone())[G, "action"] == 2).all()
+
+
+def test_selector_dead_agents_get_noop():
+    sel = BoltzmannActionSelector(group=G)
+    mask = torch.tensor([[True, False, True]])
+    td = TensorDict({G: {"action_value": torch.randn(1, 3, A), "mask": mask}}, [1])
+    assert sel(td)[G, "action"][0, 1] == 0
