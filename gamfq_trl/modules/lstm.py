@@ -24,7 +24,9 @@ class _LSTMCellNet(nn.Module):
         self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         lead = x.shape[:-1]
-        h1, c1 = self.cell(x.reshape(-1, x.shape[-1]), (h.reshape(-1, h.shape[-1]), c.reshape(-1, c.shape[-1])))
+        h1, c1 = self.cell(
+            x.reshape(-1, x.shape[-1]), (h.reshape(-1, h.shape[-1]), c.reshape(-1, c.shape[-1]))
+        )
         h1 = h1.reshape(*lead, -1)
         c1 = c1.reshape(*lead, -1)
         return h1, h1, c1
@@ -67,13 +69,14 @@ class MultiAgentLSTM(TensorDictModule):
             or [(group, "hidden"), ("next", group, "lstm_h"), ("next", group, "lstm_c")],
         )
 
-    def make_primer(self, n_agents: int):
+    def make_primer(self, n_agents: int, reset_key: str = "_reset"):
         """A ``TensorDictPrimer`` that puts zero ``(h, c)`` for ``n_agents`` agents in the
         tensordict at every (partial) reset."""
         from torchrl.envs import TensorDictPrimer
 
         spec = Unbounded(shape=(n_agents, self.hidden_size))
         return TensorDictPrimer(
-            Composite({self.group: Composite(lstm_h=spec, lstm_c=spec.clone())}),
+            Composite({self.group: Composite(lstm_h=spec, lstm_c=spec.clone(), shape=(n_agents,))}),
             expand_specs=True,
+            reset_key=reset_key,
         )

@@ -195,11 +195,13 @@ class DirichletMeanAction(TensorDictModule):
             out_keys=[(group, "mean_action"), ("next", group, "dirichlet_counts")],
         )
 
-    def make_primer(self, n_agents: int):
+    def make_primer(self, n_agents: int, reset_key: str = "_reset"):
         """A ``TensorDictPrimer`` writing zero counts at every (partial) reset."""
         from torchrl.envs import TensorDictPrimer
 
         spec = Unbounded(shape=(n_agents, self.n_actions))
         return TensorDictPrimer(
-            Composite({self.group: Composite(dirichlet_counts=spec)}), expand_specs=True
+            Composite({self.group: Composite(dirichlet_counts=spec, shape=(n_agents,))}),
+            expand_specs=True,
+            reset_key=reset_key,
         )

@@ -1,0 +1,19 @@
+# Top-level config: `python scripts/train.py algo=gamfq env=predator_prey train.episodes=200`
+defaults:
+  - env: battle
+  - algo: gamfq
+  - logger: wandb
+  - train: default
+  - _self_
+
+seed: 0          # seeds python, numpy, torch and the worlds (CPU runs are repeatable)
+device: cpu      # cpu | cuda | cuda:N (networks, replay buffer and losses)
+
+hydra:
+  run:
+    dir: runs/${env.task}/${algo.name}/seed${seed}_${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${algo.name}_${env.task}_seed${seed}
+  job:
+    chdir: false

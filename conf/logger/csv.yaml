@@ -1,0 +1,1 @@
+backend: csv      # writes <run dir>/logs/<exp>/scalars/*.csv

@@ -1,0 +1,146 @@
+"""Shared pieces of the algorithms: a config dataclass, the per-group agent, and the
+recurrent Q-network trunk every mean-field Q method shares (so the methods differ only in how
+they form the mean action)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.objectives import LossModule
+
+from gamfq_trl.modules import (
+    BoltzmannActionSelector,
+    MultiAgentLSTM,
+    ObservationEncoder,
+)
+
+
+@dataclass
+class QAlgorithmConfig:
+    """Hyper-parameters shared by the mean-field Q methods (paper Table 1, NOTES §4).
+
+    Attributes:
+        hidden: encoder, LSTM and Q-head width.
+        recurrent: use the LSTM trunk (paper Eq. 10); ``False`` feeds the encoding directly.
+        view_grid: also encode the MAgent2 view grid with a small conv net (needs the env's
+            ``view_grid=True``).
+        lr: Adam learning rate.
+        gamma: discount.
+        tau: soft target-update rate, applied after every mini-batch.
+        loss_function: ``smooth_l1`` (Huber), ``l2`` or ``l1``.
+        target: ``boltzmann`` (Eq. 17), ``double`` or ``max``.
+        temperature_start, temperature_end: Boltzmann exploration schedule (Eq. 18, read as a
+            decaying temperature; see ``gamfq_trl.modules.exploration``).
+        epsilon_start, epsilon_end: epsilon-uniform mixing schedule.
+        grad_clip: max gradient norm.
+        reward_scale: rewards are multiplied by this in the TD target (kills pay 200;
+            NOTES §7 found /100 with a Huber loss the most robust).
+    """
+
+    hidden: int = 64
+    recurrent: bool = True
+    view_grid: bool = False
+    lr: float = 1e-4
+    gamma: float = 0.95
+    tau: float = 0.005
+    loss_function: str = "smooth_l1"
+    target: str = "boltzmann"
+    temperature_start: float = 1.0
+    temperature_end: float = 0.01
+    epsilon_start: float = 0.0
+    epsilon_end: float = 0.0
+    grad_clip: float = 10.0
+    reward_scale: float = 0.01
+
+
+@dataclass
+class GroupAgent:
+    """Everything that acts and learns for one group.
+
+    Attributes:
+        group: group name (``"red"`` ...).
+        policy: acting policy (value network + action selection), a TensorDictSequential.
+        value_network: the network the loss re-runs (writes ``(group, "action_value")``).
+        selector: the exploration module; annealed with :meth:`set_progress`.
+        loss: the group's LossModule.
+        primers: env transforms resetting carried state (LSTM, Dirichlet counts).
+        optimizer: Adam over the loss's trainable parameters.
+        target_updater: ``SoftUpdate`` or ``None``.
+        stats_keys: tensordict keys worth logging (e.g. the attention gate).
+    """
+
+    group: str
+    policy: TensorDictSequential
+    value_network: TensorDictModuleBase
+    selector: BoltzmannActionSelector
+    loss: LossModule
+    primers: list[Any] = field(default_factory=list)
+    optimizer: torch.optim.Optimizer | None = None
+    target_updater: Any = None
+    grad_clip: float = 10.0
+    stats_keys: dict[str, Any] = field(default_factory=dict)
+
+    def set_progress(self, fraction: float) -> None:
+        """Anneal exploration; keep the loss's Boltzmann target temperature in sync."""
+        self.selector.set_progress(fraction)
+        if hasattr(self.loss, "temperature"):
+            self.loss.temperature = self.selector.temperature
+
+    def modules(self) -> nn.ModuleDict:
+        """The stateful parts, for checkpoints."""
+        return nn.ModuleDict({"loss": self.loss})
+
+
+def build_trunk(
+    env: Any, group: str, cfg: QAlgorithmConfig
+) -> tuple[list[TensorDictModuleBase], tuple[str, str], list[Any]]:
+    """Encoder (+ LSTM): returns the modules, the state key the heads read, and primers."""
+    view_shape = None
+    if cfg.view_grid:
+        view_shape = env.view_shape[group] if hasattr(env, "view_shape") else None
+        if view_shape is None:
+            raise ValueError("algo.view_grid=true needs the env built with view_grid=true")
+    modules: list[TensorDictModuleBase] = [
+        ObservationEncoder(env.obs_dim[group], cfg.hidden, group=group, view_shape=view_shape)
+    ]
+    primers: list[Any] = []
+    if cfg.recurrent:
+        lstm = MultiAgentLSTM(cfg.hidden, cfg.hidden, group=group)
+        modules.append(lstm)
+        primers.append(lstm.make_primer(env.n_agents[group]))
+        state_key = (group, "hidden")
+    else:
+        state_key = (group, "embedding")
+    return modules, state_key, primers
+
+
+def make_selector(group: str, cfg: QAlgorithmConfig) -> BoltzmannActionSelector:
+    """The Boltzmann exploration module configured from ``cfg``."""
+    return BoltzmannActionSelector(
+        group=group,
+        temperature_start=cfg.temperature_start,
+        temperature_end=cfg.temperature_end,
+        epsilon_start=cfg.epsilon_start,
+        epsilon_end=cfg.epsilon_end,
+    )
+
+
+def finish_agent(agent: GroupAgent, lr: float, tau: float) -> GroupAgent:
+    """Attach the optimizer and the soft target updater."""
+    from torchrl.objectives import SoftUpdate
+
+    agent.optimizer = torch.optim.Adam(agent.loss.parameters(), lr=lr)
+    if getattr(agent.loss, "delay_value", False):
+        agent.target_updater = SoftUpdate(agent.loss, tau=tau)
+    return agent
+
+
+def prev_action_keys(env: Any, group: str) -> list[tuple[str, str]]:
+    """The previous-action keys ``neighbor_index`` points into for the env's neighbourhood."""
+    if getattr(env, "neighborhood", "team") == "all":
+        return [(g, "prev_action") for g in env.group_names]
+    return [(group, "prev_action")]

@@ -1,0 +1,68 @@
+"""The one builder behind every mean-field Q method: trunk -> mean action -> Q head."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+
+from gamfq_trl.algorithms.base import (
+    GroupAgent,
+    QAlgorithmConfig,
+    build_trunk,
+    finish_agent,
+    make_selector,
+    prev_action_keys,
+)
+from gamfq_trl.modules import QHead
+from gamfq_trl.objectives import MeanFieldDQNLoss
+
+
+def build_q_agent(
+    env: Any,
+    group: str,
+    cfg: QAlgorithmConfig,
+    mean_action_modules: list[TensorDictModuleBase],
+    *,
+    use_mean_action: bool = True,
+    stats_keys: dict[str, Any] | None = None,
+) -> GroupAgent:
+    """Compose ``trunk + mean_action_modules + QHead`` with a :class:`MeanFieldDQNLoss`."""
+    trunk, state_key, primers = build_trunk(env, group, cfg)
+    for mod in mean_action_modules:
+        if hasattr(mod, "make_primer"):
+            primers.append(mod.make_primer(env.n_agents[group]))
+    head = QHead(
+        cfg.hidden,
+        env.n_actions[group],
+        cfg.hidden,
+        group=group,
+        state_key=state_key,
+        mean_action=use_mean_action,
+    )
+    value_network = TensorDictSequential(*trunk, *mean_action_modules, head)
+    selector = make_selector(group, cfg)
+    policy = TensorDictSequential(value_network, selector)
+    loss = MeanFieldDQNLoss(
+        value_network,
+        gamma=cfg.gamma,
+        loss_function=cfg.loss_function,
+        target=cfg.target,
+        temperature=cfg.temperature_start,
+        reward_scale=cfg.reward_scale,
+        group=group,
+    )
+    agent = GroupAgent(
+        group=group,
+        policy=policy,
+        value_network=value_network,
+        selector=selector,
+        loss=loss,
+        primers=primers,
+        grad_clip=cfg.grad_clip,
+        stats_keys=stats_keys or {},
+    )
+    return finish_agent(agent, cfg.lr, cfg.tau)
+
+
+__all__ = ["build_q_agent", "prev_action_keys"]

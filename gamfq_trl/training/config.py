@@ -1,0 +1,43 @@
+"""Hydra structured-config schema for the ``train`` group (unknown keys and wrong types are
+rejected by Hydra before anything runs)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hydra.core.config_store import ConfigStore
+
+
+@dataclass
+class TrainConfig:
+    """Training schedule.
+
+    Attributes:
+        episodes: episodes to train (summed over the ``num_envs`` worlds).
+        steps_per_batch: world steps per collector batch (each world steps this many times).
+        batch_size: world steps per mini-batch (each holds every agent of every group).
+        replay_ratio: mini-batches per collected world step times ``batch_size`` (2 as in the
+            reference schedule: ~2 x new transitions / batch).
+        buffer_size: replay capacity in world steps (3200 x 25 agents ~ the code's 80k).
+        warmup_steps: world steps collected before the first update.
+        exploration_episodes: episodes over which exploration decays to its end value.
+        checkpoint_every: episodes between checkpoints (0: only at the end).
+        resume: a run directory to continue (its checkpoints/last.pt).
+        threads: torch CPU threads (0 keeps torch's default).
+    """
+
+    episodes: int = 300
+    steps_per_batch: int = 100
+    batch_size: int = 32
+    replay_ratio: float = 2.0
+    buffer_size: int = 3200
+    warmup_steps: int = 200
+    exploration_episodes: int = 60
+    checkpoint_every: int = 50
+    resume: str | None = None
+    threads: int = 0
+
+
+def register_configs() -> None:
+    """Register the schemas with Hydra's ConfigStore (call before ``hydra.main`` runs)."""
+    ConfigStore.instance().store(group="train", name="base_train", node=TrainConfig)
