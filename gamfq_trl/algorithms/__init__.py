@@ -10,10 +10,17 @@ from dataclasses import fields
 from types import ModuleType
 from typing import Any
 
-from gamfq_trl.algorithms import gamfq, mfq
+from gamfq_trl.algorithms import gamfq, gamfq_random_gate, iql, mfac, mfq, pomfq
 from gamfq_trl.algorithms.base import GroupAgent, QAlgorithmConfig
 
-ALGORITHMS: dict[str, ModuleType] = {"gamfq": gamfq, "mfq": mfq}
+ALGORITHMS: dict[str, ModuleType] = {
+    "gamfq": gamfq,
+    "mfq": mfq,
+    "mfac": mfac,
+    "pomfq": pomfq,
+    "iql": iql,
+    "gamfq_random_gate": gamfq_random_gate,
+}
 
 
 def get_algorithm(name: str) -> ModuleType:

@@ -71,6 +71,7 @@ class GroupAgent:
         optimizer: Adam over the loss's trainable parameters.
         target_updater: ``SoftUpdate`` or ``None``.
         stats_keys: tensordict keys worth logging (e.g. the attention gate).
+        on_policy: train on each fresh batch instead of replay samples (MFAC).
     """
 
     group: str
@@ -83,6 +84,7 @@ class GroupAgent:
     target_updater: Any = None
     grad_clip: float = 10.0
     stats_keys: dict[str, Any] = field(default_factory=dict)
+    on_policy: bool = False
 
     def set_progress(self, fraction: float) -> None:
         """Anneal exploration; keep the loss's Boltzmann target temperature in sync."""

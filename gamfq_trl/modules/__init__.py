@@ -7,6 +7,7 @@ Every module reads and writes keys under a group prefix (``group="red"`` gives
 
 from __future__ import annotations
 
+from gamfq_trl.modules.actor import ActorHead
 from gamfq_trl.modules.encoders import MessageEncoder, ObservationEncoder
 from gamfq_trl.modules.exploration import BoltzmannActionSelector, boltzmann_probs
 from gamfq_trl.modules.gat import GATScheduler
@@ -21,6 +22,7 @@ from gamfq_trl.modules.mean_action import (
 from gamfq_trl.modules.q_head import QHead
 
 __all__ = [
+    "ActorHead",
     "BoltzmannActionSelector",
     "DirichletMeanAction",
     "GATScheduler",

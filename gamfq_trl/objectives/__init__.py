@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from gamfq_trl.objectives.mean_field_ac import MeanFieldActorCriticLoss
 from gamfq_trl.objectives.mean_field_dqn import MeanFieldDQNLoss
 
-__all__ = ["MeanFieldDQNLoss"]
+__all__ = ["MeanFieldActorCriticLoss", "MeanFieldDQNLoss"]

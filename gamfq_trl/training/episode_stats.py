@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -53,3 +55,30 @@ class EpisodeTracker:
                 self.length[b] = 0
                 records.append(rec)
         return records
+
+
+class EpisodeLog:
+    """Appends one JSON line per episode to ``<run dir>/episodes.jsonl`` whatever the logger
+    (the evaluation report reads it). Appending keeps the history of a resumed run."""
+
+    def __init__(self, path: Path):
+        self.file = open(path, "a", buffering=1)  # noqa: SIM115 - closed by close()
+
+    def write(self, record: dict[str, Any]) -> None:
+        """Write one episode record."""
+        self.file.write(json.dumps(record) + "\n")
+
+    def close(self) -> None:
+        """Close the file."""
+        self.file.close()
+
+
+def read_episode_log(path: str | Path) -> list[dict[str, Any]]:
+    """The records of an ``episodes.jsonl`` (later lines win for a repeated episode)."""
+    by_episode: dict[int, dict[str, Any]] = {}
+    with open(path) as f:
+        for line in f:
+            if line.strip():
+                rec = json.loads(line)
+                by_episode[int(rec["episode"])] = rec
+    return [by_episode[k] for k in sorted(by_episode)]

@@ -30,7 +30,7 @@ from gamfq_trl.training.checkpoint import (
     restore_rng,
     save_checkpoint,
 )
-from gamfq_trl.training.episode_stats import EpisodeTracker
+from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.logging import make_logger
 
 
@@ -87,11 +87,13 @@ def build_agents(env: Any, cfg: DictConfig, device: torch.device) -> dict[str, G
 
 
 def update(agents: dict[str, GroupAgent], sample, counters: dict[str, Any]) -> dict[str, float]:
-    """One gradient step per group on the same sampled env steps; soft target update."""
+    """One gradient step per group on the same sampled env steps; soft target update.
+
+    The loss to minimise is the sum of the loss module's ``loss*`` entries."""
     out: dict[str, float] = {}
     for g, agent in agents.items():
         losses = agent.loss(sample)
-        loss = losses["loss"]
+        loss = sum(v for k, v in losses.items() if k.startswith("loss"))
         if not torch.isfinite(loss):
             raise FloatingPointError(
                 f"loss of group {g!r} is {loss.item()} at update {counters['updates']} "
@@ -103,10 +105,37 @@ def update(agents: dict[str, GroupAgent], sample, counters: dict[str, Any]) -> d
         agent.optimizer.step()
         if agent.target_updater is not None:
             agent.target_updater.step()
+        out[f"{g}/loss"] = float(loss.detach())
         for k, v in losses.items():
-            out[f"{g}/{k}"] = float(v)
+            if k != "loss":
+                out[f"{g}/{k}"] = float(v.detach())
     counters["updates"] += 1
     return out
+
+
+def learn(
+    agents: dict[str, GroupAgent], batch, buffer, cfg: DictConfig, counters: dict[str, Any]
+) -> dict[str, float]:
+    """All updates after one collected batch, averaged for logging.
+
+    Off-policy agents: ``replay_ratio * new steps / batch_size`` replay mini-batches once the
+    buffer holds ``warmup_steps``. On-policy agents (MFAC): one pass over the fresh batch."""
+    off = {g: a for g, a in agents.items() if not a.on_policy}
+    on = {g: a for g, a in agents.items() if a.on_policy}
+    results: list[dict[str, float]] = []
+    if off and len(buffer) >= int(cfg.train.warmup_steps):
+        n = math.ceil(float(cfg.train.replay_ratio) * batch.numel() / buffer.batch_size)
+        results += [update(off, buffer.sample(), counters) for _ in range(n)]
+    if on:
+        flat = batch.reshape(-1)
+        order = torch.randperm(flat.numel(), device=flat.device)
+        for idx in order.split(int(cfg.train.batch_size)):
+            results.append(update(on, flat[idx], counters))
+    sums: dict[str, float] = {}
+    for res in results:
+        for k, v in res.items():
+            sums[k] = sums.get(k, 0.0) + v / len(results)
+    return sums
 
 
 def batch_stats(batch, agents: dict[str, GroupAgent]) -> dict[str, float]:
@@ -179,6 +208,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         auto_register_policy_transforms=False,
     )
     logger = make_logger(cfg, run_dir)
+    history = EpisodeLog(run_dir / "episodes.jsonl")
     tracker = EpisodeTracker(base_env.group_names, base_env.n_agents, num_envs)
     total = int(cfg.train.episodes)
     explore = max(1, int(cfg.train.exploration_episodes))
@@ -194,14 +224,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             if counters["episodes"] >= total:
                 break
             counters["env_steps"] += batch.numel()
-            buffer.extend(batch.reshape(-1).select(*keys, strict=False))
-            n_updates = math.ceil(float(cfg.train.replay_ratio) * batch.numel() / buffer.batch_size)
-            if len(buffer) >= int(cfg.train.warmup_steps):
-                sums: dict[str, float] = {}
-                for _ in range(n_updates):
-                    for k, v in update(agents, buffer.sample(), counters).items():
-                        sums[k] = sums.get(k, 0.0) + v / n_updates
-                loss_log = sums
+            if any(not a.on_policy for a in agents.values()):
+                buffer.extend(batch.reshape(-1).select(*keys, strict=False))
+            loss_log = learn(agents, batch, buffer, cfg, counters) or loss_log
             stats = batch_stats(batch, agents)
             for rec in tracker.update(batch):
                 counters["episodes"] += 1
@@ -215,6 +240,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                     wall_time=time.time() - start,
                 )
                 last = rec
+                history.write(rec)
                 if logger is not None:
                     for k, v in rec.items():
                         logger.log_scalar(k, v, step=counters["episodes"])
@@ -228,6 +254,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 a.set_progress(counters["episodes"] / explore)
     finally:
         bar.close()
+        history.close()
         collector.shutdown()
     save_checkpoint(ckpt_dir / "last.pt", agents, counters, config_dict)
     save_checkpoint(ckpt_dir / "final.pt", agents, counters, config_dict)

@@ -1,0 +1,18 @@
+# Multibattle (NOTES §1): gamfq_trl.envs.make_env(**cfg) builds it.
+task: battle            # task name: battle | battle_gathering | predator_prey
+map_size: 28            # side of the square map incl. the wall border (>= 12)
+radius: null            # neighbour/observation radius R (Manhattan < R); null = task default (6)
+max_steps: 500          # episode truncation length
+max_neighbors: 20       # K neighbour slots per agent
+seed: null              # base seed (null = random); same seed + actions -> same rollout
+num_envs: 1             # worlds stepped together (env batch size)
+neighborhood: team      # neighbor_index over teammates ("team") or all groups ("all")
+view_grid: false        # also emit (g, "view") [B, n, C, H, W]
+n_red: 25               # red agents
+n_blue: 25              # blue agents
+agent_size: 1           # body side; the paper text says 2x2, the reference code (default) 1x1
+kill_reward: 200.0      # reward for killing an enemy
+step_reward: -0.005     # reward every step
+dead_penalty: -0.1      # reward on dying
+attack_penalty: -0.1    # reward for any attack (attacking empty cells)
+attack_opponent_reward: 0.2  # extra reward for attacking an enemy

@@ -1,0 +1,81 @@
+"""MFAC: mean-field actor-critic (Yang et al. 2018) with a fixed observation radius.
+
+Actor ``pi(. | s_j, a~_j)`` (softmax at temperature 0.1) and critic ``Q(s_j, ., a~_j)`` share
+the recurrent trunk; ``a~_j`` is the mean action of every neighbour within R. Trained on each
+fresh batch (on-policy), with no bootstrapping past an agent's death.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from tensordict.nn import TensorDictSequential
+
+from gamfq_trl.algorithms.base import (
+    GroupAgent,
+    QAlgorithmConfig,
+    build_trunk,
+    finish_agent,
+    prev_action_keys,
+)
+from gamfq_trl.modules import ActorHead, BoltzmannActionSelector, MeanActionAggregator, QHead
+from gamfq_trl.objectives import MeanFieldActorCriticLoss
+
+
+@dataclass
+class MFACConfig(QAlgorithmConfig):
+    """MFAC settings (NOTES §4).
+
+    Attributes:
+        actor_temperature: softmax temperature of the actor (0.1).
+        value_coef: critic loss weight (0.1).
+        entropy_coef: entropy bonus weight (0.08).
+    """
+
+    actor_temperature: float = 0.1
+    value_coef: float = 0.1
+    entropy_coef: float = 0.08
+
+
+def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
+    """Build the MFAC agent of ``group``."""
+    trunk, state_key, primers = build_trunk(env, group, cfg)
+    n_actions = env.n_actions[group]
+    network = TensorDictSequential(
+        *trunk,
+        MeanActionAggregator(group=group, prev_action_keys=prev_action_keys(env, group)),
+        ActorHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
+        QHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
+    )
+    # the actor's own softmax is the exploration: a fixed temperature, no schedule
+    selector = BoltzmannActionSelector(
+        group=group,
+        temperature_start=cfg.actor_temperature,
+        temperature_end=cfg.actor_temperature,
+        action_value_key=(group, "logits"),
+    )
+    loss = MeanFieldActorCriticLoss(
+        network,
+        gamma=cfg.gamma,
+        temperature=cfg.actor_temperature,
+        value_coef=cfg.value_coef,
+        entropy_coef=cfg.entropy_coef,
+        reward_scale=cfg.reward_scale,
+        loss_function=cfg.loss_function,
+        group=group,
+    )
+    agent = GroupAgent(
+        group=group,
+        policy=TensorDictSequential(network, selector),
+        value_network=network,
+        selector=selector,
+        loss=loss,
+        primers=primers,
+        grad_clip=cfg.grad_clip,
+        on_policy=True,
+    )
+    return finish_agent(agent, cfg.lr, cfg.tau)
+
+
+CONFIG = MFACConfig

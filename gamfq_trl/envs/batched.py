@@ -1,0 +1,443 @@
+"""A fast batched TorchRL env over MAgent2 ``GridWorld``s (layout: ``docs/data_layout.md``).
+
+Why not torchrl's ``PettingZooWrapper``: over MAgent2 it runs ~40x slower than the plain
+PettingZoo loop (NOTES section 5), because it goes through per-agent dicts and builds and
+clones a per-agent observation spec on every step. This env instead drives ``num_envs``
+engines through their batched numpy arrays (``get_pos``, ``get_observation``, ...), keeps
+every agent in a fixed slot for the whole episode (dead agents stay with ``mask`` False),
+computes the neighbourhoods with vectorised numpy over all worlds at once and writes the
+output TensorDict directly, without touching the specs at step time.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import magent2
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .render import render_world
+from .tasks import TaskConfig, make_task
+
+__all__ = ["MAgentBatchedEnv", "make_env", "OWN_FEATURES", "SLOT_FEATURES"]
+
+#: names of the leading observation columns (then the last action one-hot, then the reward)
+OWN_FEATURES = ("hp", "x", "y")
+#: names of the columns of each of the K neighbour slots that follow
+SLOT_FEATURES = ("present", "teammate", "enemy", "food", "hp", "dx", "dy")
+_BIG = np.int64(1 << 30)
+
+
+class MAgentBatchedEnv(EnvBase):
+    """``num_envs`` MAgent2 worlds of one task as a multi-group TorchRL env.
+
+    Per group ``g`` the tensordict holds ``(g, "observation")`` ``[B, n, obs_dim]``,
+    ``(g, "mask")``, ``(g, "prev_action")``, ``(g, "neighbor_index")``,
+    ``(g, "neighbor_mask")``, ``(g, "position")`` (and ``(g, "view")`` if ``view_grid``),
+    plus ``("next", g, "reward" | "terminated" | "truncated" | "done")``; see
+    ``docs/data_layout.md``.
+
+    Attributes:
+        task: the validated :class:`~gamfq_trl.envs.tasks.TaskConfig`.
+        group_names: agent groups, in order.
+        n_agents, n_actions, obs_dim: dicts keyed by group.
+        obs_layout: dict of column name -> slice of the observation (same for all groups).
+    """
+
+    def __init__(self, task: TaskConfig, device: str | torch.device = "cpu") -> None:
+        B = task.num_envs
+        super().__init__(device=device, batch_size=torch.Size([B]))
+        self.task = task
+        self.group_names = tuple(task.groups)
+        self.num_envs = B
+        self._K = task.max_neighbors
+        seed = task.seed if task.seed is not None else int(np.random.SeedSequence().entropy % 2**31)
+        self._worlds = [
+            magent2.GridWorld(task.build_config(seed + b), map_size=task.map_size) for b in range(B)
+        ]
+        w0 = self._worlds[0]
+        handles = w0.get_handles()
+        # handles are plain group numbers, identical in every world
+        self._handles = list(handles)
+        G = len(self.group_names)
+        self._G = G
+        self.n_agents = dict(task.group_sizes())
+        self.n_actions = {
+            g: int(w0.get_action_space(handles[i])[0]) for i, g in enumerate(self.group_names)
+        }
+        self.radius = {g: task.group_radius(g) for g in self.group_names}
+        sizes = [self.n_agents[g] for g in self.group_names]
+        self._off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._N = int(self._off[-1])
+        self._n_food = task.n_food if task.has_food else 0
+        self._M = self._N + self._n_food
+        # team id per entity column: groups 0..G-1, food G
+        self._team = np.concatenate(
+            [np.full(n, i) for i, n in enumerate(sizes)] + [np.full(self._n_food, G)]
+        ).astype(np.int64)
+        self._view_shape = {
+            g: tuple(int(v) for v in w0.get_view_space(handles[i]))
+            for i, g in enumerate(self.group_names)
+        }
+        self._hp_chan = 2  # view channels: wall, own-group presence, own-group hp, others...
+        A_max = max(self.n_actions.values())
+        self._D = 4 + A_max + len(SLOT_FEATURES) * self._K
+        self._A = A_max
+        self.obs_layout = {
+            "hp": slice(0, 1),
+            "position": slice(1, 3),
+            "prev_action": slice(3, 3 + A_max),
+            "last_reward": slice(3 + A_max, 4 + A_max),
+            "neighbors": slice(4 + A_max, 4 + A_max + len(SLOT_FEATURES) * self._K),
+        }
+        self.obs_dim = dict.fromkeys(self.group_names, 4 + A_max + len(SLOT_FEATURES) * self._K)
+        self._rngs: list[np.random.Generator] = []
+        self._set_seed(seed)
+        self._alloc_state()
+        self._precompute()
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        B, K = self.num_envs, self._K
+        obs, act, rew, done = {}, {}, {}, {}
+        for g in self.group_names:
+            n, A = self.n_agents[g], self.n_actions[g]
+            leaves = {
+                "observation": Unbounded((B, n, self.obs_dim[g]), dtype=torch.float32),
+                "mask": Categorical(2, (B, n), dtype=torch.bool),
+                "prev_action": Unbounded((B, n, A), dtype=torch.float32),
+                "neighbor_index": Unbounded((B, n, K), dtype=torch.int64),
+                "neighbor_mask": Binary(n=K, shape=(B, n, K), dtype=torch.bool),
+                "position": Unbounded((B, n, 2), dtype=torch.int64),
+            }
+            if self.task.view_grid:
+                H, W, C = self._view_shape[g]
+                leaves["view"] = Unbounded((B, n, C, H, W), dtype=torch.float32)
+            obs[g] = Composite(leaves, shape=(B, n))
+            act[g] = Composite(action=Categorical(A, (B, n), dtype=torch.int64), shape=(B, n))
+            rew[g] = Composite(reward=Unbounded((B, n, 1), dtype=torch.float32), shape=(B, n))
+            done[g] = Composite(
+                {
+                    k: Categorical(2, (B, n, 1), dtype=torch.bool)
+                    for k in ("done", "terminated", "truncated")
+                },
+                shape=(B, n),
+            )
+        for k in ("done", "terminated", "truncated"):
+            done[k] = Categorical(2, (B, 1), dtype=torch.bool)
+        self.observation_spec = Composite(obs, shape=(B,))
+        self.action_spec = Composite(act, shape=(B,))
+        self.reward_spec = Composite(rew, shape=(B,))
+        self.done_spec = Composite(done, shape=(B,))
+
+    # ------------------------------------------------------------------ state
+    def _alloc_state(self) -> None:
+        B, M, N = self.num_envs, self._M, self._N
+        self._pos = np.full((B, M, 2), -1, dtype=np.int64)
+        self._alive = np.zeros((B, M), dtype=bool)
+        self._hp = np.zeros((B, M), dtype=np.float32)
+        self._prev = np.full((B, N), -1, dtype=np.int64)
+        self._last_rew = np.zeros((B, N), dtype=np.float32)
+        self._t = np.zeros(B, dtype=np.int64)
+        # per world, per engine group: fixed slot (column) of each engine agent, in engine order
+        self._cols: list[list[np.ndarray]] = [[] for _ in range(B)]
+        self._lut: list[list[np.ndarray]] = [[] for _ in range(B)]
+        self._views: dict[str, np.ndarray] = {}
+        if self.task.view_grid:
+            for g in self.group_names:
+                H, W, C = self._view_shape[g]
+                self._views[g] = np.zeros((B, self.n_agents[g], C, H, W), dtype=np.float32)
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy % 2**31)
+        self._seed = int(seed)
+        self._rngs = [np.random.default_rng([self._seed, b]) for b in range(self.num_envs)]
+
+    def _reset_world(self, b: int) -> None:
+        w, rng = self._worlds[b], self._rngs[b]
+        w.set_seed(int(rng.integers(2**31 - 1)))
+        w.reset()
+        handles = w.get_handles()
+        placement = self.task.placement(rng)
+        self._cols[b], self._lut[b] = [], []
+        self._alive[b] = False
+        self._pos[b] = -1
+        self._hp[b] = 0.0
+        for i, (h, pos) in enumerate(zip(handles, placement)):
+            w.add_agents(h, method="custom", pos=pos)
+            ids = w.get_agent_id(h)
+            if len(ids) != len(pos):
+                raise RuntimeError(f"engine placed {len(ids)} of {len(pos)} agents of group {i}")
+            lut = np.full(int(ids.max()) + 1, -1, dtype=np.int64)
+            col0 = self._off[i] if i < self._G else self._N
+            lut[ids] = col0 + np.arange(len(ids))
+            self._lut[b].append(lut)
+            self._cols[b].append(lut[ids])
+            self._read_group(b, i, h, self._cols[b][i])
+        self._prev[b] = -1
+        self._last_rew[b] = 0.0
+        self._t[b] = 0
+        if self.task.view_grid:
+            for g in self.group_names:
+                self._views[g][b] = 0.0
+
+    def _read_group(self, b: int, i: int, h: Any, cols: np.ndarray) -> np.ndarray:
+        """Read pos, alive and hp of engine group ``i`` into the state; return alive."""
+        w = self._worlds[b]
+        alive = w.get_alive(h)
+        self._pos[b, cols] = w.get_pos(h)
+        view = w.get_observation(h)[0]
+        c0, c1 = view.shape[1] // 2, view.shape[2] // 2
+        self._hp[b, cols] = view[:, c0, c1, self._hp_chan]
+        self._alive[b, cols] = alive
+        if self.task.view_grid and i < self._G:
+            self._store_view(b, i, cols, view, alive)
+        return alive
+
+    def _store_view(
+        self, b: int, i: int, cols: np.ndarray, view: np.ndarray, alive: np.ndarray
+    ) -> None:
+        g = self.group_names[i]
+        loc = cols - self._off[i]
+        # transpose copies out of the engine's reused buffer
+        self._views[g][b, loc] = view.transpose(0, 3, 1, 2)
+        self._views[g][b, loc[~alive]] = 0.0
+
+    # ------------------------------------------------------------------ torchrl API
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        reset = None
+        if tensordict is not None:
+            reset = tensordict.get("_reset", None)
+        if reset is None:
+            todo = range(self.num_envs)
+        else:
+            todo = np.flatnonzero(reset.reshape(self.num_envs).cpu().numpy())
+        for b in todo:
+            self._reset_world(int(b))
+        false = torch.zeros((self.num_envs, 1), dtype=torch.bool)
+        out = self._build(None)
+        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        for g in self.group_names:
+            z = torch.zeros((self.num_envs, self.n_agents[g], 1), dtype=torch.bool)
+            out[g].update({"done": z, "terminated": z.clone(), "truncated": z.clone()})
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        B, N, G = self.num_envs, self._N, self._G
+        act = torch.cat([tensordict.get((g, "action")) for g in self.group_names], -1)
+        act = act.reshape(B, N).numpy().astype(np.int32)
+        was_alive = self._alive[:, :N].copy()
+        rew = np.zeros((B, N), dtype=np.float32)  # 0 for agents dead before this step
+        pos, hp, alive_all, hc = self._pos, self._hp, self._alive, self._hp_chan
+        for b in range(B):
+            w, cols_b = self._worlds[b], self._cols[b]
+            handles = self._handles
+            for i in range(G):
+                w.set_action(handles[i], act[b, cols_b[i]])
+            w.step()
+            # read rewards and alive flags before clear_dead, or the death step is lost
+            for i, h in enumerate(handles):
+                cols = cols_b[i]
+                if i < G:
+                    rew[b, cols] = w.get_reward(h)
+                alive = w.get_alive(h)
+                pos[b, cols] = w.get_pos(h)
+                view = w.get_observation(h)[0]
+                hp[b, cols] = view[:, view.shape[1] // 2, view.shape[2] // 2, hc]
+                alive_all[b, cols] = alive
+                if self.task.view_grid and i < G:
+                    self._store_view(b, i, cols, view, alive)
+                # clear_dead keeps the survivors in order (verified on magent2 0.3.4), so the slots
+                # of the engine's next agent list are the surviving slots
+                cols_b[i] = cols[alive]
+            w.clear_dead()
+        alive = self._alive[:, :N]
+        self._pos[~self._alive] = -1
+        self._hp[~self._alive] = 0.0
+        self._t += 1
+        self._prev = np.where(alive, act, -1)
+        self._last_rew = rew * alive
+        # a group wiped out terminates its world
+        wiped = np.zeros(B, dtype=bool)
+        for i in range(self._G):
+            wiped |= ~alive[:, self._off[i] : self._off[i + 1]].any(1)
+        trunc = (self._t >= self.task.max_steps) & ~wiped
+        died = was_alive & ~alive
+        a_term = died | wiped[:, None]
+        a_trunc = alive & trunc[:, None]
+        a_done = a_term | a_trunc | ~alive
+        out = self._build(
+            {
+                "reward": rew,
+                "terminated": a_term,
+                "truncated": a_trunc,
+                "done": a_done,
+            }
+        )
+        term_t = torch.from_numpy(wiped).unsqueeze(-1)
+        trunc_t = torch.from_numpy(trunc).unsqueeze(-1)
+        out._set_str("terminated", term_t, validated=True, inplace=False)
+        out._set_str("truncated", trunc_t, validated=True, inplace=False)
+        out._set_str("done", term_t | trunc_t, validated=True, inplace=False)
+        return out
+
+    # ------------------------------------------------------------------ features
+    def _precompute(self) -> None:
+        """Constant index arrays used by ``_build`` (computed once)."""
+        B, N, M, K, G = self.num_envs, self._N, self._M, self._K, self._G
+        row_group = self._team[:N]
+        self._row_group = row_group[:, None]
+        self._row_R = np.array([self.radius[g] for g in self.group_names], dtype=np.float32)[
+            row_group
+        ][:, None]
+        self._inv_R = (1.0 / self._row_R).astype(np.float32)
+        self._notself = np.ones((N, M), dtype=bool)
+        self._notself[np.arange(N), np.arange(N)] = False
+        self._same = row_group[:, None] == row_group[None, :]
+        self._Mp, self._Np = max(M, K), max(N, K)
+        self._colM = np.arange(self._Mp, dtype=np.int64)
+        self._colN = np.arange(self._Np, dtype=np.int64)
+        self._boff = (np.arange(B, dtype=np.int64) * M)[:, None, None]
+        row_off = self._off[row_group]
+        self._nbase = (row_off if self.task.neighborhood == "team" else np.zeros(N, np.int64))[
+            :, None
+        ]
+        self._own = (np.arange(N) - self._nbase[:, 0])[:, None]
+        self._slices = [(int(self._off[i]), int(self._off[i + 1])) for i in range(G)]
+        self._inv_map = np.float32(1.0 / (self.task.map_size - 1))
+        self._inv_rscale = np.float32(1.0 / self.task.reward_scale)
+        A = self._A
+        self._eye_all = np.vstack([np.eye(A, dtype=np.float32), np.zeros((1, A), np.float32)])
+
+    def _build(self, extra: dict[str, np.ndarray] | None) -> TensorDict:
+        """Observation tensordict of the current state; ``extra`` holds [B, N] step outputs.
+
+        Everything is computed for all worlds and all groups at once: one [B, N, M]
+        Manhattan distance matrix (agents x all entities incl. food), then the K smallest
+        of ``distance * M + column`` per row, which sorts by distance with ties broken by
+        column and yields index (``% M``) and distance (``// M``) without a gather.
+        """
+        B, N, M, K, A = self.num_envs, self._N, self._M, self._K, self._A
+        pos, alive = self._pos, self._alive
+        x, y = pos[..., 0], pos[..., 1]
+        xa, ya = x[:, :N, None], y[:, :N, None]
+        d = np.abs(xa - x[:, None, :]) + np.abs(ya - y[:, None, :])
+        ok = alive[:, :N, None] & alive[:, None, :] & self._notself
+        d = np.where(ok, d, _BIG)
+        # K nearest entities of any team for the observation slots
+        ks = _smallest(_pad_big(d, self._Mp), self._Mp, self._colM, K)
+        idx = ks % self._Mp
+        valid = (ks // self._Mp) < self._row_R
+        if self._Mp > M:
+            idx = np.minimum(idx, M - 1)
+        team = self._team[idx]
+        food = valid & (team == self._G)
+        mate = valid & (team == self._row_group)
+        flat = idx + self._boff
+        obs = np.empty((B, N, self._D), dtype=np.float32)
+        obs[..., 0] = self._hp[:, :N]
+        obs[..., 1] = x[:, :N] * self._inv_map
+        obs[..., 2] = y[:, :N] * self._inv_map
+        obs[..., 3 : 3 + A] = self._eye_all[self._prev]
+        obs[..., 3 + A] = self._last_rew * self._inv_rscale
+        slots = obs[..., 4 + A :].reshape(B, N, K, 7)
+        slots[..., 0] = valid
+        slots[..., 1] = mate
+        slots[..., 2] = valid & ~(mate | food)
+        slots[..., 3] = food
+        slots[..., 4] = self._hp.reshape(-1)[flat] * valid
+        inv_r = self._inv_R * valid
+        slots[..., 5] = (x.reshape(-1)[flat] - xa) * inv_r
+        slots[..., 6] = (y.reshape(-1)[flat] - ya) * inv_r
+        own_alive = alive[:, :N]
+        obs *= own_alive[..., None]
+        # mean-action / message-passing neighbours: teammates (or all agents) within R
+        dn = d[:, :, :N]
+        if self.task.neighborhood == "team":
+            dn = np.where(self._same, dn, _BIG)
+        kn = _smallest(_pad_big(dn, self._Np), self._Np, self._colN, K)
+        nmask = (kn // self._Np) < self._row_R
+        nidx = np.where(nmask, kn % self._Np - self._nbase, self._own)
+
+        dev = self.device
+        arrays = {
+            "observation": obs,
+            "mask": own_alive,
+            "prev_action": obs[..., 3 : 3 + A],
+            "neighbor_index": nidx,
+            "neighbor_mask": nmask,
+            "position": pos[:, :N],
+        }
+        if extra is not None:
+            arrays.update({k: v[..., None] for k, v in extra.items()})
+        groups = {}
+        for g, (lo, hi) in zip(self.group_names, self._slices):
+            # copies: the leaves must not alias the env state or each other
+            leaves = {k: torch.from_numpy(v[:, lo:hi].copy()) for k, v in arrays.items()}
+            if self.n_actions[g] < A:
+                leaves["prev_action"] = leaves["prev_action"][..., : self.n_actions[g]]
+            if self.task.view_grid:
+                leaves["view"] = torch.from_numpy(self._views[g].copy())
+            groups[g] = TensorDict._new_unsafe(leaves, batch_size=(B, hi - lo), device=dev)
+        return TensorDict._new_unsafe(groups, batch_size=self.batch_size, device=dev)
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        # _build writes every reward/done leaf with its final shape: skip torchrl's
+        # per-step spec walk (reshape checks + _complete_done), a large share of step time.
+        return next_tensordict_out
+
+    # ------------------------------------------------------------------ extras
+    def render_frame(self, world: int = 0) -> np.ndarray:
+        """An rgb_array frame (H, W, 3) uint8 of one world (MAgent2's pygame renderer)."""
+        if not hasattr(self, "_renderers"):
+            self._renderers: dict[int, Any] = {}
+        return render_world(self._worlds[world], self.task.map_size, self._renderers, world)
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Copies of the raw per-world state: positions, alive, hp, step counter."""
+        return {
+            "position": self._pos.copy(),
+            "alive": self._alive.copy(),
+            "hp": self._hp.copy(),
+            "t": self._t.copy(),
+        }
+
+
+def _pad_big(d: np.ndarray, width: int) -> np.ndarray:
+    """Pad the last axis with ``_BIG`` (never within R) up to ``width`` columns."""
+    if d.shape[-1] >= width:
+        return d
+    pad = np.full((*d.shape[:-1], width - d.shape[-1]), _BIG, dtype=d.dtype)
+    return np.concatenate([d, pad], -1)
+
+
+def _smallest(d: np.ndarray, m: int, cols: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` smallest keys ``d * m + column`` of each row, ascending."""
+    key = d * m + cols
+    if k < m and m > 128:  # below that a full sort beats partition + sort
+        key = np.partition(key, k - 1, axis=-1)[..., :k]
+    return np.sort(key, axis=-1)[..., :k]
+
+
+def make_env(
+    task: str | TaskConfig = "battle", device: str = "cpu", **overrides: Any
+) -> MAgentBatchedEnv:
+    """Build the batched TorchRL env of ``task`` (``battle``, ``battle_gathering``,
+    ``predator_prey``) with option ``overrides`` (see :mod:`gamfq_trl.envs.tasks`).
+
+    Example:
+        >>> env = make_env("battle", num_envs=2, seed=0)
+        >>> td = env.reset()
+        >>> td["red", "observation"].shape
+        torch.Size([2, 25, 165])
+        >>> td = env.rand_step(td)
+        >>> td["next", "blue", "reward"].shape
+        torch.Size([2, 25, 1])
+    """
+    return MAgentBatchedEnv(make_task(task, **overrides), device=device)

@@ -1,0 +1,87 @@
+"""Evaluation: win rules, statistics and ratings, fixed opponents and result plots.
+
+``stats`` and ``actions`` need only numpy; ``opponents`` needs torch/tensordict and
+``plots`` matplotlib, both imported here too. ``runs`` (load a trained run), ``faceoff``
+(rounds between two sides), ``tournament`` (round-robin + ratings) and ``report``
+(Markdown over a folder of runs) build on them; see README "Evaluation".
+"""
+
+from __future__ import annotations
+
+from .actions import (
+    PREDATOR_ATTACKS,
+    PREY_MOVES,
+    SMALL_ATTACKS,
+    SMALL_MOVES,
+    ActionTable,
+    action_table,
+    attack_offsets,
+    move_offsets,
+)
+from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
+from .opponents import TASK_GROUPS, RandomPolicy, ScriptedPolicy, make_opponent
+from .plots import plot_faceoff_bars, plot_radius_ablation, plot_training_curves
+from .runs import LoadedRun, RunError, find_run_dirs, load_run
+from .stats import (
+    ELO_SCALE,
+    Outcome,
+    OutcomeSummary,
+    PredatorPreyRule,
+    RatingInterval,
+    battle_winner,
+    bootstrap_ratings,
+    bradley_terry,
+    outcome_score,
+    paper_elo,
+    paper_elo_match,
+    predator_prey_winner,
+    summarize_outcomes,
+    wilson_interval,
+    win_rate,
+    winner,
+)
+from .tournament import Tournament, round_robin
+
+__all__ = [
+    "DEFAULT_PP_RULE",
+    "FaceoffResult",
+    "LoadedRun",
+    "RunError",
+    "Tournament",
+    "faceoff",
+    "find_run_dirs",
+    "load_faceoff_json",
+    "load_run",
+    "round_robin",
+    "ELO_SCALE",
+    "PREDATOR_ATTACKS",
+    "PREY_MOVES",
+    "SMALL_ATTACKS",
+    "SMALL_MOVES",
+    "TASK_GROUPS",
+    "ActionTable",
+    "Outcome",
+    "OutcomeSummary",
+    "PredatorPreyRule",
+    "RandomPolicy",
+    "RatingInterval",
+    "ScriptedPolicy",
+    "action_table",
+    "attack_offsets",
+    "battle_winner",
+    "bootstrap_ratings",
+    "bradley_terry",
+    "make_opponent",
+    "move_offsets",
+    "outcome_score",
+    "paper_elo",
+    "paper_elo_match",
+    "plot_faceoff_bars",
+    "plot_radius_ablation",
+    "plot_training_curves",
+    "predator_prey_winner",
+    "summarize_outcomes",
+    "wilson_interval",
+    "win_rate",
+    "winner",
+]

@@ -1,0 +1,364 @@
+"""Face-offs: greedy rounds between two sides, with sides swapped halfway (NOTES section 4).
+
+In the first half of the rounds ``side1`` plays group A (the task's first group: ``red`` /
+``predator``) with its group-A network and ``side2`` plays group B with its group-B network;
+in the second half the roles swap. Both halves start from the same env seed, so they see the
+same sequence of starting maps (a paired design). Rounds are batched over ``num_envs``
+worlds of one env; each world's round is its first episode (later episodes of a world that
+finished early are played out and ignored until the slowest world of the batch is done).
+
+Winner per round by :func:`gamfq_trl.evaluation.stats.winner`: battle tasks, more survivors
+wins, ties broken by team reward; predator-prey, by default ``rule="fraction"`` (surviving
+fractions compared). That differs from ``stats``' default (``"survivors"``, the reference
+code) because prey cannot kill: predators never die, so 40 predators beat 20 prey on raw
+counts in every round whatever either side does. Under ``"fraction"`` a predator team that
+catches at least one prey wins, otherwise the round is a draw.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictSequential, set_interaction_type
+from tqdm.auto import tqdm
+
+from .runs import LoadedRun, check_same_task, eval_env_options, load_run
+from .stats import PredatorPreyRule, summarize_outcomes, wilson_interval, winner
+
+__all__ = [
+    "DEFAULT_PP_RULE",
+    "FaceoffResult",
+    "apply_group_radius",
+    "faceoff",
+    "load_faceoff_json",
+    "play_rounds",
+]
+
+DEFAULT_PP_RULE: PredatorPreyRule = "fraction"
+"""Predator-prey winner rule used by face-offs unless told otherwise (see module doc)."""
+
+SIDE_OUTCOME = {("a", 1): "win", ("b", 1): "loss", ("a", 2): "loss", ("b", 2): "win"}
+
+
+@dataclass
+class FaceoffResult:
+    """The rounds of one face-off and their summary, seen from ``side1``.
+
+    Attributes:
+        side1, side2: display labels; ``algo1``/``algo2`` their algorithm names and
+            ``path1``/``path2`` their run dirs (``None`` for random/scripted).
+        task: task name; ``rule``: predator-prey rule (``None`` for battle tasks).
+        rounds: rounds played; ``seed``, ``num_envs``, ``which``: how they were played.
+        env_options: the ``make_env`` options of the face-off env.
+        records: one dict per round (see :func:`play_rounds` and :meth:`side_records`).
+    """
+
+    side1: str
+    side2: str
+    algo1: str
+    algo2: str
+    path1: str | None
+    path2: str | None
+    task: str
+    rule: str | None
+    rounds: int
+    seed: int
+    num_envs: int
+    which: str
+    env_options: dict[str, Any] = field(default_factory=dict)
+    records: list[dict[str, Any]] = field(default_factory=list)
+
+    def outcomes(self, half: int | None = None) -> list[str]:
+        """Per-round results for side 1 (``"a"`` = side 1 won, as ``stats`` expects)."""
+        rs = [r for r in self.records if half is None or r["half"] == half]
+        return [{"win": "a", "loss": "b", "draw": "draw"}[r["side1_result"]] for r in rs]
+
+    def summary(self) -> dict[str, Any]:
+        """Wins/draws/losses of side 1, win rate + Wilson 95% CI, mean rewards/survivors."""
+        s = summarize_outcomes(self.outcomes())
+        out: dict[str, Any] = {
+            "side1": self.side1,
+            "side2": self.side2,
+            "task": self.task,
+            "rule": self.rule,
+            "rounds": s.n,
+            "wins": s.wins,
+            "draws": s.draws,
+            "losses": s.losses,
+            "win_rate": s.win_rate,
+            "win_low": s.low,
+            "win_high": s.high,
+        }
+        for key in ("reward", "survivors"):
+            for side in ("side1", "side2"):
+                vals = [float(r[f"{side}_{key}"]) for r in self.records]
+                out[f"{side}_mean_{key}"] = float(np.mean(vals)) if vals else math.nan
+        out["mean_length"] = (
+            float(np.mean([r["length"] for r in self.records])) if self.records else math.nan
+        )
+        for half in (1, 2):
+            h = summarize_outcomes(self.outcomes(half))
+            out[f"half{half}"] = {"wins": h.wins, "draws": h.draws, "losses": h.losses, "n": h.n}
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything as plain JSON-able data: metadata, ``summary`` and ``records``."""
+        d = dataclasses.asdict(self)
+        d["summary"] = self.summary()
+        return d
+
+    def to_json(self, path: str | Path) -> Path:
+        """Write :meth:`to_dict` as JSON (parents created); returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=1, default=_jsonable))
+        return path
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the per-round records as CSV (parents created); returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cols = list(self.records[0]) if self.records else ["round"]
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=cols)
+            w.writeheader()
+            w.writerows(self.records)
+        return path
+
+    def format_summary(self) -> str:
+        """A small plain-text table of :meth:`summary`."""
+        s = self.summary()
+        rule = f" (predator-prey rule: {self.rule})" if self.rule else ""
+        lines = [
+            f"task {self.task}{rule}, {s['rounds']} rounds, sides swapped halfway",
+            f"{'':10s} {'side 1':>24s} {'side 2':>24s}",
+            f"{'who':10s} {self.side1[-24:]:>24s} {self.side2[-24:]:>24s}",
+            f"{'wins':10s} {s['wins']:>24d} {s['losses']:>24d}",
+            f"{'draws':10s} {s['draws']:>24d} {s['draws']:>24d}",
+            f"{'reward':10s} {s['side1_mean_reward']:>24.2f} {s['side2_mean_reward']:>24.2f}",
+            f"{'survivors':10s} {s['side1_mean_survivors']:>24.2f} "
+            f"{s['side2_mean_survivors']:>24.2f}",
+            f"side 1 win rate {s['win_rate']:.3f} (95% Wilson CI {s['win_low']:.3f}"
+            f"-{s['win_high']:.3f}); mean round length {s['mean_length']:.1f}",
+        ]
+        return "\n".join(lines)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, (np.integer, np.floating)):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def load_faceoff_json(path: str | Path) -> FaceoffResult:
+    """Read a JSON written by :meth:`FaceoffResult.to_json` back (``summary`` recomputed)."""
+    d = json.loads(Path(path).read_text())
+    names = {f.name for f in dataclasses.fields(FaceoffResult)}
+    return FaceoffResult(**{k: v for k, v in d.items() if k in names})
+
+
+def apply_group_radius(env: Any, radii: dict[str, int | None]) -> None:
+    """Give each group of ``env`` its own neighbour radius (``None``: the task default).
+
+    Runs trained with different ``env.radius`` (the radius ablation) observe with their own
+    R in a face-off. The env has one ``radius`` option for all groups, so this sets the
+    env's per-group ``radius`` table and recomputes its constants (``_precompute``), which
+    is where the batched env reads R from. Raises ``RuntimeError`` if the env lacks them.
+    """
+    want = {
+        g: dataclasses.replace(env.task, radius=r).group_radius(g) if r is not None else None
+        for g, r in radii.items()
+    }
+    want = {g: (r if r is not None else env.task.group_radius(g)) for g, r in want.items()}
+    if all(env.radius.get(g) == r for g, r in want.items()):
+        return
+    if not hasattr(env, "_precompute"):
+        raise RuntimeError("this env cannot use a different radius per group")
+    env.radius.update(want)
+    env._precompute()
+
+
+def _side_radius(side: LoadedRun) -> int | None:
+    return None if side.is_fixed else side.env_options.get("radius")
+
+
+def play_rounds(
+    env: Any,
+    policy: Any,
+    n_rounds: int,
+    task: str,
+    rule: PredatorPreyRule = DEFAULT_PP_RULE,
+    bar: Any = None,
+    reset_hooks: list[Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Play ``n_rounds`` greedy rounds of ``policy`` (acting for both groups) on ``env``.
+
+    Works in batches of ``env.batch_size[0]`` worlds: reset, step (auto-resetting worlds
+    that finish) until every world has finished its first episode, read each world's result
+    at that first ``done``. Returns one dict per round: ``length``, ``reward_a``/``reward_b``
+    (team totals over the round), ``survivors_a``/``survivors_b`` and ``outcome`` (``"a"``,
+    ``"b"`` or ``"draw"`` from group A's view). ``reset_hooks`` are called before each
+    batch (e.g. ``ScriptedPolicy.reset_state``).
+    """
+    base = env.base_env if hasattr(env, "base_env") else env
+    ga, gb = base.group_names[:2]
+    n_a, n_b = int(base.n_agents[ga]), int(base.n_agents[gb])
+    B = int(base.batch_size[0])
+    records: list[dict[str, Any]] = []
+    with set_interaction_type("deterministic"), torch.no_grad():
+        while len(records) < n_rounds:
+            for hook in reset_hooks or []:
+                hook()
+            td = env.reset()
+            done_once = np.zeros(B, dtype=bool)
+            reward = {g: np.zeros(B) for g in (ga, gb)}
+            alive = {g: np.zeros(B, dtype=np.int64) for g in (ga, gb)}
+            length = np.zeros(B, dtype=np.int64)
+            while not done_once.all():
+                td = policy(td)
+                td, nxt_root = env.step_and_maybe_reset(td)
+                nxt = td.get("next")
+                live = ~done_once
+                for g in (ga, gb):
+                    r = nxt.get((g, "reward")).sum((-2, -1)).reshape(B).numpy()
+                    reward[g][live] += r[live]
+                length[live] += 1
+                done = nxt.get("done").reshape(B).numpy()
+                new = done & live
+                for g in (ga, gb):
+                    alive[g][new] = nxt.get((g, "mask")).sum(-1).reshape(B).numpy()[new]
+                done_once |= done
+                td = nxt_root
+            for b in range(min(B, n_rounds - len(records))):
+                outcome = winner(
+                    task,
+                    int(alive[ga][b]),
+                    int(alive[gb][b]),
+                    float(reward[ga][b]),
+                    float(reward[gb][b]),
+                    n_a,
+                    n_b,
+                    rule=rule,
+                )
+                records.append(
+                    {
+                        "length": int(length[b]),
+                        "reward_a": float(reward[ga][b]),
+                        "reward_b": float(reward[gb][b]),
+                        "survivors_a": int(alive[ga][b]),
+                        "survivors_b": int(alive[gb][b]),
+                        "outcome": outcome,
+                    }
+                )
+                if bar is not None:
+                    bar.update(1)
+    return records
+
+
+def _as_side(side: LoadedRun | str | Path, which: str) -> LoadedRun:
+    return side if isinstance(side, LoadedRun) else load_run(side, which)
+
+
+def faceoff(
+    side1: LoadedRun | str | Path,
+    side2: LoadedRun | str | Path,
+    task_options: dict[str, Any] | None = None,
+    rounds: int = 1000,
+    num_envs: int = 8,
+    seed: int = 0,
+    which: str = "final",
+    progress: bool = True,
+    task: str | None = None,
+    rule: PredatorPreyRule = DEFAULT_PP_RULE,
+) -> FaceoffResult:
+    """Play ``rounds`` greedy rounds between ``side1`` and ``side2``, swapping sides halfway.
+
+    Sides are :class:`LoadedRun` objects or what :func:`load_run` accepts (a run dir,
+    ``"random"``, ``"scripted"``). The first ``rounds // 2`` rounds have side 1 as group A,
+    the rest side 2. ``task`` is needed only when both sides are fixed opponents;
+    ``task_options`` override the env options (e.g. ``{"max_steps": 100}``) on top of the
+    runs' own (:func:`eval_env_options`). Per-round records hold, besides the
+    :func:`play_rounds` fields, ``round``, ``half``, ``side1_group``, ``side1_result``
+    (``win``/``draw``/``loss``), and ``side1_/side2_`` ``reward`` and ``survivors``.
+    """
+    from gamfq_trl.envs import make_env
+
+    s1, s2 = _as_side(side1, which), _as_side(side2, which)
+    task = check_same_task(s1, s2, task=task)
+    if rounds < 1 or num_envs < 1:
+        raise ValueError(f"rounds={rounds} and num_envs={num_envs} must be >= 1")
+    opts = {**eval_env_options([s1, s2], task), **(task_options or {})}
+    opts.update(num_envs=min(int(num_envs), max(1, math.ceil(rounds / 2))), seed=int(seed))
+    base = make_env(task, **opts)
+    ga, gb = base.group_names[:2]
+    gen = torch.Generator().manual_seed(int(seed))
+    halves = [(1, s1, s2, rounds // 2), (2, s2, s1, rounds - rounds // 2)]
+    records: list[dict[str, Any]] = []
+    bar = tqdm(total=rounds, desc=f"face-off {s1.label} v {s2.label}", disable=not progress)
+    try:
+        for half, side_a, side_b, n in halves:
+            if n == 0:
+                continue
+            apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
+            pol_a, prim_a = side_a.group_policy(base, ga, gen)
+            pol_b, prim_b = side_b.group_policy(base, gb, gen)
+            env = _transformed(base, prim_a + prim_b)
+            base.set_seed(int(seed))
+            hooks = [p.reset_state for p in (pol_a, pol_b) if hasattr(p, "reset_state")]
+            policy = TensorDictSequential(pol_a, pol_b)
+            for rec in play_rounds(env, policy, n, task, rule, bar, hooks):
+                res = rec["outcome"]
+                s1_is_a = half == 1
+                row = {"round": len(records), "half": half, "side1_group": ga if s1_is_a else gb}
+                row.update(rec)
+                row["side1_result"] = "draw" if res == "draw" else SIDE_OUTCOME[(res, half)]
+                own, other = ("a", "b") if s1_is_a else ("b", "a")
+                for key in ("reward", "survivors"):
+                    row[f"side1_{key}"] = rec[f"{key}_{own}"]
+                    row[f"side2_{key}"] = rec[f"{key}_{other}"]
+                records.append(row)
+    finally:
+        bar.close()
+    return FaceoffResult(
+        side1=s1.label,
+        side2=s2.label,
+        algo1=s1.algo,
+        algo2=s2.algo,
+        path1=None if s1.path is None else str(s1.path),
+        path2=None if s2.path is None else str(s2.path),
+        task=task,
+        rule=rule if task == "predator_prey" else None,
+        rounds=len(records),
+        seed=int(seed),
+        num_envs=int(opts["num_envs"]),
+        which=which,
+        env_options={k: v for k, v in opts.items()},
+        records=records,
+    )
+
+
+def _transformed(base: Any, primers: list[Any]) -> Any:
+    """``base`` with ``primers`` appended (copies, so that the halves do not share them)."""
+    if not primers:
+        return base
+    from copy import deepcopy
+
+    from torchrl.envs import Compose, TransformedEnv
+
+    return TransformedEnv(base, Compose(*[deepcopy(p) for p in primers]))
+
+
+def win_interval(result: FaceoffResult) -> tuple[float, float]:
+    """Wilson 95% interval of side 1's win rate."""
+    s = result.summary()
+    return wilson_interval(s["wins"], s["rounds"])

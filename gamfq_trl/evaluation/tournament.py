@@ -1,0 +1,347 @@
+"""Round-robin tournaments: every pair of entries plays a face-off on one task.
+
+Two kinds of numbers come out:
+
+* **The paper's ELO** (Eq. 24-25, K = 32, :func:`~gamfq_trl.evaluation.stats.paper_elo_match`)
+  in the layout of its Tables 2-4: per pair of algorithms two rows, ``X-1 vs Y-2`` (X plays
+  group 1 = group A, the first half of the rounds) and ``X-2 vs Y-1`` (the swapped half),
+  each with the two "ELO scores". Reading (NOTES section 6): the paper puts the teams'
+  *total rewards* where ratings go, updates them once with K = 32 against the round's
+  result and averages over the rounds, so a score is the mean team reward nudged by at most
+  32 -- comparable with the paper's tables, but not a rating. Seeds of an algorithm are
+  pooled (all rounds between runs of X and runs of Y).
+* **Bradley-Terry Elo ratings** (:func:`~gamfq_trl.evaluation.stats.bootstrap_ratings`) from
+  the round outcomes, with bootstrap 95% intervals, per run and per algorithm (seeds
+  pooled; rounds between two runs of the same algorithm are left out of the latter).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
+from .runs import LoadedRun, check_same_task, load_run
+from .stats import PredatorPreyRule, bootstrap_ratings, paper_elo_match
+
+__all__ = [
+    "Tournament",
+    "load_tournament_json",
+    "paper_elo_rows",
+    "rating_tables",
+    "round_robin",
+]
+
+ALGO_NAMES = {
+    "gamfq": "GAMFQ",
+    "mfq": "MFQ",
+    "mfac": "MFAC",
+    "pomfq": "POMFQ(FOR)",
+    "iql": "IQL",
+    "gamfq_random_gate": "GAMFQ(random gate)",
+    "random": "Random",
+    "scripted": "Scripted",
+}
+"""Display names of the algorithms, as the paper writes them."""
+
+
+PAPER_ORDER = ("gamfq", "pomfq", "mfq", "mfac")
+"""Row order of the paper's Tables 2-4 (other algorithms follow in order of appearance)."""
+
+
+def display(algo: str) -> str:
+    """The paper's name of ``algo`` (``gamfq`` -> ``GAMFQ``); unknown names upper-cased."""
+    return ALGO_NAMES.get(algo, algo.upper())
+
+
+def paper_elo_rows(matches: list[FaceoffResult], k: float = 32.0) -> list[dict[str, Any]]:
+    """The paper's Tables 2-4: per algorithm pair two rows (``X-1``/``Y-2``, ``X-2``/``Y-1``).
+
+    Rounds of all matches between runs of the two algorithms are pooled; in each half the
+    paper's ELO (:func:`paper_elo_match`) of the two sides is computed over that half's
+    rounds. Pairs of the same algorithm are skipped. Each row holds ``pair``, ``algo1``,
+    ``algo2``, ``group1`` (1 or 2: algorithm 1's group), ``elo1``, ``elo2`` and ``rounds``.
+    """
+    pooled: dict[tuple[str, str], dict[int, list[tuple[float, float, str]]]] = {}
+    order: list[str] = list(PAPER_ORDER)
+    for m in matches:
+        for a in (m.algo1, m.algo2):
+            if a not in order:
+                order.append(a)
+    for m in matches:
+        if m.algo1 == m.algo2:
+            continue
+        flip = order.index(m.algo1) > order.index(m.algo2)
+        key = (m.algo2, m.algo1) if flip else (m.algo1, m.algo2)
+        halves = pooled.setdefault(key, {1: [], 2: []})
+        for r in m.records:
+            res = {"win": "a", "loss": "b", "draw": "draw"}[r["side1_result"]]
+            r1, r2 = float(r["side1_reward"]), float(r["side2_reward"])
+            group1 = 1 if r["half"] == 1 else 2  # group of side 1 in this round
+            if flip:  # see the round from side 2
+                r1, r2 = r2, r1
+                res = {"a": "b", "b": "a", "draw": "draw"}[res]
+                group1 = 3 - group1
+            halves[group1].append((r1, r2, res))
+    rows = []
+    ranked = sorted(pooled.items(), key=lambda kv: (order.index(kv[0][0]), order.index(kv[0][1])))
+    for (a1, a2), halves in ranked:
+        for group1 in (1, 2):
+            rs = halves[group1]
+            if not rs:
+                continue
+            e1, e2 = paper_elo_match([x[0] for x in rs], [x[1] for x in rs], [x[2] for x in rs], k)
+            rows.append(
+                {
+                    "pair": f"{display(a1)} vs {display(a2)}",
+                    "algo1": a1,
+                    "algo2": a2,
+                    "group1": group1,
+                    "elo1": e1,
+                    "elo2": e2,
+                    "rounds": len(rs),
+                }
+            )
+    return rows
+
+
+def _results(matches: list[FaceoffResult], by: str) -> tuple[list[str], list[tuple]]:
+    names: list[str] = []
+    results: list[tuple[str, str, str]] = []
+    for m in matches:
+        a, b = (m.side1, m.side2) if by == "run" else (m.algo1, m.algo2)
+        for n in (a, b):
+            if n not in names:
+                names.append(n)
+        if a == b:
+            continue
+        results.extend((a, b, o) for o in m.outcomes())
+    return names, results
+
+
+def rating_tables(
+    matches: list[FaceoffResult], n_boot: int = 200, seed: int = 0
+) -> dict[str, list[dict[str, Any]]]:
+    """Bradley-Terry Elo with bootstrap 95% intervals, ``{"run": [...], "algo": [...]}``.
+
+    Rows hold ``name``, ``rating``, ``low``, ``high``, ``rounds`` (rounds played), sorted
+    by rating (best first). Ratings are centred on a mean of 1000 within each table.
+    """
+    out: dict[str, list[dict[str, Any]]] = {}
+    for by in ("run", "algo"):
+        names, results = _results(matches, by)
+        if len(names) < 2 or not results:
+            out[by] = []
+            continue
+        ratings = bootstrap_ratings(names, results, n_boot=n_boot, seed=seed)
+        played = {n: sum(1 for a, b, _ in results if n in (a, b)) for n in names}
+        rows = [
+            {"name": n, "rating": r.rating, "low": r.low, "high": r.high, "rounds": played[n]}
+            for n, r in ratings.items()
+        ]
+        out[by] = sorted(rows, key=lambda r: -r["rating"])
+    return out
+
+
+@dataclass
+class Tournament:
+    """A finished round-robin: its matches and the tables computed from them.
+
+    Attributes:
+        task: the task; ``rule``: predator-prey winner rule (``None`` for battle tasks).
+        entries: labels of the entries, in input order; ``algos``: label -> algorithm.
+        matches: one :class:`FaceoffResult` per pair.
+        paper_elo: rows of :func:`paper_elo_rows`.
+        ratings: :func:`rating_tables` output.
+    """
+
+    task: str
+    rule: str | None
+    entries: list[str]
+    algos: dict[str, str]
+    matches: list[FaceoffResult] = field(default_factory=list)
+    paper_elo: list[dict[str, Any]] = field(default_factory=list)
+    ratings: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+
+    def win_matrix(self) -> dict[str, dict[str, str]]:
+        """``m[row][col]`` = row's wins-draws-losses against col, as text."""
+        m: dict[str, dict[str, str]] = {e: {} for e in self.entries}
+        for r in self.matches:
+            s = r.summary()
+            m[r.side1][r.side2] = f"{s['wins']}-{s['draws']}-{s['losses']}"
+            m[r.side2][r.side1] = f"{s['losses']}-{s['draws']}-{s['wins']}"
+        return m
+
+    def to_markdown(self) -> str:
+        """The tables as Markdown: paper ELO, Bradley-Terry (algorithms, runs), wins."""
+        rule = f", predator-prey rule `{self.rule}`" if self.rule else ""
+        rounds = self.matches[0].rounds if self.matches else 0
+        lines = [
+            f"## Round-robin on `{self.task}` ({len(self.entries)} entries, "
+            f"{rounds} rounds per pair, sides swapped halfway{rule})",
+            "",
+            "### Paper ELO score (Eq. 24-25, K = 32; layout of the paper's Tables 2-4)",
+            "",
+            "Team total rewards stand in for ratings (as in the paper): each score is the mean "
+            "over a half's rounds of the reward updated once by K (S - E), so it reads as a "
+            "mean team reward nudged by at most 32, not as a rating. `X-1` plays group 1 "
+            "(first group); seeds are pooled.",
+            "",
+            "| Task | Algorithm1 | Algorithm2 | ELO Score1 | ELO Score2 | rounds |",
+            "|---|---|---|---:|---:|---:|",
+        ]
+        last_pair = None
+        for r in self.paper_elo:
+            g1, g2 = r["group1"], 3 - r["group1"]
+            e1, e2 = f"{r['elo1']:.0f}", f"{r['elo2']:.0f}"
+            if r["elo1"] > r["elo2"]:
+                e1 = f"**{e1}**"
+            elif r["elo2"] > r["elo1"]:
+                e2 = f"**{e2}**"
+            pair = r["pair"] if r["pair"] != last_pair else ""
+            last_pair = r["pair"]
+            lines.append(
+                f"| {pair} | {display(r['algo1'])}-{g1} | {display(r['algo2'])}-{g2} "
+                f"| {e1} | {e2} | {r['rounds']} |"
+            )
+        for by, title in (("algo", "algorithm (seeds pooled)"), ("run", "run")):
+            lines += [
+                "",
+                f"### Bradley-Terry Elo per {title}, bootstrap 95% interval",
+                "",
+                "| rank | name | Elo | 95% interval | rounds |",
+                "|---:|---|---:|---|---:|",
+            ]
+            for i, r in enumerate(self.ratings.get(by, []), 1):
+                name = display(r["name"]) if by == "algo" else f"`{r['name']}`"
+                lines.append(
+                    f"| {i} | {name} | {r['rating']:.0f} | {r['low']:.0f} .. {r['high']:.0f} "
+                    f"| {r['rounds']} |"
+                )
+        wm = self.win_matrix()
+        idx = {e: i + 1 for i, e in enumerate(self.entries)}
+        lines += [
+            "",
+            "### Wins-draws-losses of the row entry against the column entry",
+            "",
+            "| # | entry | " + " | ".join(str(idx[e]) for e in self.entries) + " |",
+            "|---:|---|" + "---|" * len(self.entries),
+        ]
+        for e in self.entries:
+            cells = [wm[e].get(o, "-") for o in self.entries]
+            lines.append(f"| {idx[e]} | `{e}` | " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able data: tables, and every match with its records."""
+        return {
+            "task": self.task,
+            "rule": self.rule,
+            "entries": self.entries,
+            "algos": self.algos,
+            "paper_elo": self.paper_elo,
+            "ratings": self.ratings,
+            "matches": [m.to_dict() for m in self.matches],
+        }
+
+    def write(self, out: str | Path, stem: str = "round_robin") -> tuple[Path, Path]:
+        """Write ``<out>/<stem>.md`` and ``<out>/<stem>.json``; returns both paths."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        md, js = out / f"{stem}.md", out / f"{stem}.json"
+        md.write_text(self.to_markdown())
+        js.write_text(json.dumps(self.to_dict(), indent=1))
+        return md, js
+
+
+def load_tournament_json(path: str | Path) -> Tournament:
+    """Read a JSON written by :meth:`Tournament.write` back."""
+    d = json.loads(Path(path).read_text())
+    from .faceoff import FaceoffResult
+
+    names = set(FaceoffResult.__dataclass_fields__)
+    matches = [FaceoffResult(**{k: v for k, v in m.items() if k in names}) for m in d["matches"]]
+    return Tournament(
+        task=d["task"],
+        rule=d["rule"],
+        entries=d["entries"],
+        algos=d["algos"],
+        matches=matches,
+        paper_elo=d["paper_elo"],
+        ratings=d["ratings"],
+    )
+
+
+def _unique_labels(sides: list[LoadedRun]) -> None:
+    seen: dict[str, int] = {}
+    for s in sides:
+        n = seen.get(s.label, 0)
+        seen[s.label] = n + 1
+        if n:
+            s.label = f"{s.label}#{n + 1}"
+
+
+def round_robin(
+    entries: list[str | Path | LoadedRun],
+    rounds: int = 1000,
+    num_envs: int = 8,
+    seed: int = 0,
+    which: str = "final",
+    task: str | None = None,
+    task_options: dict[str, Any] | None = None,
+    rule: PredatorPreyRule = DEFAULT_PP_RULE,
+    n_boot: int = 200,
+    progress: bool = True,
+    save_dir: str | Path | None = None,
+) -> Tournament:
+    """Every pair of ``entries`` (run dirs, ``random``, ``scripted``) plays a face-off.
+
+    All runs are loaded (and checked to share a task) before any round is played. With
+    ``save_dir``, each match is also written as ``<save_dir>/faceoff_<i>_<j>.json`` and an
+    existing file of that name is reused instead of replayed (resumable tournaments).
+    """
+    sides = [e if isinstance(e, LoadedRun) else load_run(e, which) for e in entries]
+    if len(sides) < 2:
+        raise ValueError(f"a round-robin needs >= 2 entries, got {len(sides)}")
+    task = check_same_task(*sides, task=task)
+    _unique_labels(sides)
+    pairs = list(itertools.combinations(range(len(sides)), 2))
+    matches = []
+    bar = tqdm(pairs, desc="round-robin", disable=not progress)
+    for i, j in bar:
+        cached = Path(save_dir) / f"faceoff_{i}_{j}.json" if save_dir else None
+        if cached is not None and cached.is_file():
+            m = load_faceoff_json(cached)
+            if m.side1 == sides[i].label and m.side2 == sides[j].label and m.rounds == rounds:
+                matches.append(m)
+                continue
+        bar.set_postfix_str(f"{sides[i].label} v {sides[j].label}")
+        m = faceoff(
+            sides[i],
+            sides[j],
+            task_options=task_options,
+            rounds=rounds,
+            num_envs=num_envs,
+            seed=seed,
+            which=which,
+            progress=False,
+            task=task,
+            rule=rule,
+        )
+        if cached is not None:
+            m.to_json(cached)
+        matches.append(m)
+    return Tournament(
+        task=task,
+        rule=rule if task == "predator_prey" else None,
+        entries=[s.label for s in sides],
+        algos={s.label: s.algo for s in sides},
+        matches=matches,
+        paper_elo=paper_elo_rows(matches),
+        ratings=rating_tables(matches, n_boot=n_boot, seed=seed),
+    )

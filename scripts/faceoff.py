@@ -1,0 +1,87 @@
+"""Face-off between two trained runs (or ``random`` / ``scripted``), sides swapped halfway.
+
+    python scripts/faceoff.py RUN1 RUN2 --rounds 100 --which final --out results/
+
+Prints a summary table and writes ``<out>/faceoff_<name1>_vs_<name2>.json`` and ``.csv``
+(per-round records). Bad input fails with a one-line error and exit code 2 before any
+round is played.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+import torch
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run1", help="run directory, 'random' or 'scripted'")
+    p.add_argument("run2", help="run directory, 'random' or 'scripted'")
+    p.add_argument("--rounds", type=int, default=1000, help="rounds in all (default 1000)")
+    p.add_argument("--which", default="final", choices=["final", "best", "last"])
+    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--task", default=None, help="task, needed only when both are fixed")
+    p.add_argument("--num-envs", type=int, default=8, help="worlds stepped together")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-steps", type=int, default=None, help="override the episode length")
+    p.add_argument(
+        "--pp-rule",
+        default="fraction",
+        choices=["fraction", "survivors"],
+        help="predator-prey winner rule (default fraction; see README 'Evaluation')",
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def slug(label: str) -> str:
+    """A file-name friendly version of a side label."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-") or "side"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the face-off; return the exit code."""
+    args = parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    from gamfq_trl.evaluation.faceoff import faceoff
+    from gamfq_trl.evaluation.runs import check_same_task, load_run
+
+    try:
+        if args.rounds < 1 or args.num_envs < 1:
+            raise ValueError(f"--rounds {args.rounds} and --num-envs {args.num_envs} must be >= 1")
+        s1 = load_run(args.run1, args.which)
+        s2 = load_run(args.run2, args.which)
+        check_same_task(s1, s2, task=args.task)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    opts = {"max_steps": args.max_steps} if args.max_steps else {}
+    result = faceoff(
+        s1,
+        s2,
+        task_options=opts,
+        rounds=args.rounds,
+        num_envs=args.num_envs,
+        seed=args.seed,
+        which=args.which,
+        progress=not args.no_progress,
+        task=args.task,
+        rule=args.pp_rule,
+    )
+    print(result.format_summary())
+    out = Path(args.out)
+    stem = f"faceoff_{slug(s1.label)}_vs_{slug(s2.label)}"
+    js = result.to_json(out / f"{stem}.json")
+    cs = result.to_csv(out / f"{stem}.csv")
+    print(f"wrote {js} and {cs}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

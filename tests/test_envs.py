@@ -1,0 +1,290 @@
+"""Tests of gamfq_trl.envs (batched TorchRL env, PettingZoo env, task configs)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs, step_mdp
+
+from gamfq_trl.envs import (
+    TASKS,
+    BattleConfig,
+    group_names,
+    make_env,
+    make_pettingzoo_env,
+)
+
+EXPECTED = {
+    "battle": {"red": 25, "blue": 25},
+    "battle_gathering": {"red": 25, "blue": 25},
+    "predator_prey": {"predator": 40, "prey": 20},
+}
+ATTACK_EAST, STAY = 17, 6  # battle 'small' agents: base 13 + view2attack[c, c+1]; centre move
+
+
+def _mdp(env, td):
+    return step_mdp(
+        td, reward_keys=env.reward_keys, action_keys=env.action_keys, done_keys=env.done_keys
+    )
+
+
+def _random_actions(env, steps: int, seed: int = 0) -> list[dict[str, torch.Tensor]]:
+    gen = torch.Generator().manual_seed(seed)
+    return [
+        {
+            g: torch.randint(env.n_actions[g], (env.num_envs, env.n_agents[g]), generator=gen)
+            for g in env.group_names
+        }
+        for _ in range(steps)
+    ]
+
+
+def _run(env, actions):
+    td = env.reset()
+    out = []
+    for a in actions:
+        for g, v in a.items():
+            td[g, "action"] = v
+        td = env.step(td)
+        out.append(td.clone())
+        td = _mdp(env, td)
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_agent_counts(task):
+    env = make_env(task, seed=0)
+    td = env.reset()
+    assert env.group_names == group_names(task) == tuple(EXPECTED[task])
+    for g, n in EXPECTED[task].items():
+        assert env.n_agents[g] == n and env.n_actions[g] == 21
+        assert td[g, "observation"].shape == (1, n, env.obs_dim[g])
+        assert td[g, "mask"].all()
+    pz = make_pettingzoo_env(task, seed=0)
+    pz.reset(seed=0)
+    assert len(pz.agents) == sum(EXPECTED[task].values())
+
+
+def test_food_count():
+    env = make_env("battle_gathering", seed=0)
+    env.reset()
+    st = env.state_arrays()
+    assert st["alive"][0, env._N :].sum() == 223
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_check_env_specs(task):
+    check_env_specs(make_env(task, num_envs=2, seed=1, max_steps=20))
+
+
+def test_check_env_specs_view_grid_and_all():
+    env = make_env("battle", num_envs=2, seed=1, view_grid=True, neighborhood="all")
+    check_env_specs(env)
+    td = env.reset()
+    assert td["red", "view"].shape == (2, 25, 5, 13, 13)
+    assert td["red", "neighbor_index"].max() < 50
+
+
+def test_determinism():
+    env_a = make_env("battle", num_envs=2, seed=3)
+    env_b = make_env("battle", num_envs=2, seed=3)
+    acts = _random_actions(env_a, 40)
+    ra, rb = _run(env_a, acts), _run(env_b, acts)
+    assert (ra == rb).all()
+    env_b.set_seed(3)
+    assert (_run(env_b, acts) == ra).all()
+    env_c = make_env("battle", num_envs=2, seed=4)
+    assert not (_run(env_c, acts) == ra).all()
+
+
+def _neighbor_sets(td, g, n):
+    idx, mask = td[g, "neighbor_index"][0], td[g, "neighbor_mask"][0]
+    return [set(idx[i][mask[i]].tolist()) for i in range(n)]
+
+
+def test_radius_superset():
+    kw = dict(seed=5, max_neighbors=50)
+    small, big = make_env("battle", radius=3, **kw), make_env("battle", radius=8, **kw)
+    acts = _random_actions(small, 15)
+    rs, rb = _run(small, acts), _run(big, acts)
+    grew = False
+    for t in (0, 7, 14):
+        for g in small.group_names:
+            s_sets = _neighbor_sets(rs[t]["next"], g, 25)
+            b_sets = _neighbor_sets(rb[t]["next"], g, 25)
+            assert all(s <= b for s, b in zip(s_sets, b_sets))
+            grew |= any(s < b for s, b in zip(s_sets, b_sets))
+    assert grew
+
+
+@pytest.mark.parametrize("task", ["battle", "predator_prey"])
+def test_neighbors_are_alive_teammates_within_radius(task):
+    env = make_env(task, seed=2, max_neighbors=60)
+    acts = _random_actions(env, 30)
+    roll = _run(env, acts)
+    for t in (0, 29):
+        nxt = roll[t]["next"]
+        for g in env.group_names:
+            R = env.radius[g]
+            pos = nxt[g, "position"][0]
+            alive = nxt[g, "mask"][0]
+            idx, mask = nxt[g, "neighbor_index"][0], nxt[g, "neighbor_mask"][0]
+            dist = (pos[:, None] - pos[None]).abs().sum(-1)
+            for i in range(env.n_agents[g]):
+                got = set(idx[i][mask[i]].tolist())
+                want = set()
+                if alive[i]:
+                    want = {j for j in range(len(pos)) if j != i and alive[j] and dist[i, j] < R}
+                assert got == want
+                assert (idx[i][~mask[i]] == i).all()
+
+
+@dataclass
+class _Fight(BattleConfig):
+    """Red line at x=5 facing blue line at x=6; optionally one blue far away."""
+
+    straggler: bool = True
+
+    def placement(self, rng):
+        blue = [[6, y, 0] for y in range(3, 7)]
+        if self.straggler:
+            blue.append([10, 10, 0])
+        return [[[5, y, 0] for y in range(3, 7)], blue]
+
+
+def _fight(cfg, steps):
+    env = make_env(cfg)
+    td = env.reset()
+    out = []
+    for _ in range(steps):
+        td["red", "action"] = torch.full((1, cfg.n_red), ATTACK_EAST)
+        td["blue", "action"] = torch.full((1, cfg.n_blue), STAY)
+        td = env.step(td)
+        out.append(td.clone())
+        if td["next", "done"].all():
+            break
+        td = _mdp(env, td)
+    return torch.stack(out)
+
+
+def test_dead_agents_masked():
+    cfg = _Fight(map_size=12, n_red=4, n_blue=5, seed=0)
+    roll = _fight(cfg, 12)
+    mask_next = roll["next", "blue", "mask"][:, 0]  # [T, 5]
+    died = roll["blue", "mask"][:, 0] & ~mask_next
+    assert died.any(), "the scripted fight must kill someone"
+    t_death = int(died.any(1).nonzero()[0])
+    assert died[t_death, :4].all() and not died[:, 4].any()
+    step = roll[t_death]["next"]
+    assert step["blue", "terminated"][0, :4].all() and not step["blue", "terminated"][0, 4]
+    assert (step["blue", "reward"][0, :4, 0] < -0.09).all()  # death penalty
+    assert (step["red", "reward"][0, :, 0] > 100).all()  # kill reward 200
+    assert not step["done"].any()
+    for t in range(t_death + 1, len(roll)):
+        nxt = roll[t]["next"]
+        assert not roll[t]["blue", "mask"][0, :4].any()
+        assert (nxt["blue", "observation"][0, :4] == 0).all()
+        assert (nxt["blue", "reward"][0, :4] == 0).all()
+        assert nxt["blue", "done"][0, :4].all() and not nxt["blue", "terminated"][0, :4].any()
+        assert (nxt["blue", "position"][0, :4] == -1).all()
+        assert (nxt["blue", "prev_action"][0, :4] == 0).all()
+    assert len(roll) > t_death + 2
+
+
+def test_wipe_out_terminates():
+    cfg = _Fight(map_size=12, n_red=4, n_blue=4, seed=0, straggler=False)
+    roll = _fight(cfg, 20)
+    last = roll[-1]["next"]
+    assert last["terminated"].all() and last["done"].all() and not last["truncated"].any()
+    assert last["red", "terminated"].all() and last["blue", "terminated"].all()
+    assert not roll[:-1]["next", "done"].any()
+
+
+def test_truncation_and_partial_reset():
+    env = make_env("battle", num_envs=2, seed=0, max_steps=4)
+    roll = _run(env, _random_actions(env, 4))
+    last = roll[-1]["next"]
+    assert last["truncated"].all() and not last["terminated"].any()
+    assert (last["red", "truncated"] == last["red", "mask"].unsqueeze(-1)).all()
+    before = env.state_arrays()
+    td = _mdp(env, roll[-1])
+    td["_reset"] = torch.tensor([[True], [False]])
+    td = env.reset(td)
+    after = env.state_arrays()
+    assert after["t"].tolist() == [0, 4]
+    assert (after["position"][1] == before["position"][1]).all()
+    assert td["done"][:, 0].tolist() == [False, True]  # world 1 was not reset
+
+
+def test_collector_auto_reset():
+    from torchrl.collectors import Collector
+
+    env = make_env("battle", num_envs=2, seed=0, max_steps=5)
+    coll = Collector(
+        env, None, frames_per_batch=24, total_frames=24, auto_register_policy_transforms=False
+    )
+    batch = next(iter(coll))
+    coll.shutdown()
+    assert batch["next", "truncated"].sum() >= 4  # both worlds truncated at least twice
+    assert batch["red", "mask"].all()
+
+
+def test_pettingzoo_wrapper():
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    env = PettingZooWrapper(make_pettingzoo_env("battle", seed=0), use_mask=True, done_on_any=False)
+    roll = env.rollout(3)
+    assert roll["next", "red", "reward"].shape == (3, 25, 1)
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_render(task):
+    pz = make_pettingzoo_env(task, seed=0, render_mode="rgb_array")
+    pz.reset(seed=0)
+    frame = pz.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    env = make_env(task, seed=0)
+    env.reset()
+    assert env.render_frame().shape == frame.shape
+
+
+@pytest.mark.parametrize(
+    "kwargs, pattern",
+    [
+        (dict(task="nope"), r"task='nope'.*battle, battle_gathering, predator_prey"),
+        (dict(task="battle", radius=0), r"radius=0"),
+        (dict(task="battle", map_size=10), r"map_size=10.*>= 12"),
+        (dict(task="battle", n_red=400), r"n_red=400"),
+        (dict(task="predator_prey", n_predator=500), r"n_predator=500"),
+        (dict(task="battle", max_neighbors=0), r"max_neighbors=0"),
+        (dict(task="battle", max_steps=-1), r"max_steps=-1"),
+        (dict(task="battle", neighborhood="x"), r"neighborhood='x'"),
+        (dict(task="battle", bogus=1), r"bogus"),
+    ],
+)
+def test_bad_inputs(kwargs, pattern, monkeypatch):
+    import magent2
+
+    def no_world(*a, **k):
+        raise AssertionError("a world was built before validation")
+
+    monkeypatch.setattr(magent2, "GridWorld", no_world)
+    for factory in (make_env, make_pettingzoo_env):
+        with pytest.raises(ValueError, match=pattern) as exc:
+            factory(**kwargs)
+        assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_hydra_env_configs(task):
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    path = Path(__file__).parents[1] / "conf" / "env" / f"{task}.yaml"
+    cfg = OmegaConf.to_container(OmegaConf.load(path))
+    env = make_env(**cfg)
+    assert env.task.name == task and env.n_agents == EXPECTED[task]

@@ -1,0 +1,199 @@
+"""Face-off, round-robin, report and render: tiny end-to-end runs (seconds on 2 cores)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from gamfq_trl.evaluation.faceoff import faceoff, load_faceoff_json
+from gamfq_trl.evaluation.runs import RunError, load_run
+from gamfq_trl.evaluation.tournament import round_robin
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _train(out: Path, algo: str, task: str = "battle", seed: int = 0, **env) -> Path:
+    from gamfq_trl.training import train
+    from gamfq_trl.training.config import TrainConfig
+
+    acfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "algo" / f"{algo}.yaml"))
+    tcfg = TrainConfig(
+        episodes=2, warmup_steps=10, steps_per_batch=20, checkpoint_every=0, threads=1
+    )
+    cfg = OmegaConf.create(
+        {
+            "env": {"task": task, "max_steps": 20, **env},
+            "algo": acfg,
+            "logger": {"backend": "none"},
+            "train": OmegaConf.structured(tcfg),
+            "seed": seed,
+            "device": "cpu",
+        }
+    )
+    train(cfg, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Two 2-episode battle runs (GAMFQ with R=4, MFQ default R) and a predator-prey run."""
+    root = tmp_path_factory.mktemp("evalruns")
+    return {
+        "gamfq": _train(root / "runs" / "gamfq_s0", "gamfq", radius=4),
+        "mfq": _train(root / "runs" / "mfq_s0", "mfq", seed=1),
+        "pp": _train(root / "pp" / "mfq_pp", "mfq", task="predator_prey"),
+    }
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(
+        f"_script_{name}", ROOT / "scripts" / f"{name}.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_faceoff_between_runs_swaps_sides(runs: dict[str, Path], tmp_path: Path) -> None:
+    res = faceoff(runs["gamfq"], runs["mfq"], rounds=6, num_envs=3, seed=0, progress=False)
+    assert res.rounds == 6 and [r["half"] for r in res.records] == [1, 1, 1, 2, 2, 2]
+    assert [r["side1_group"] for r in res.records] == ["red"] * 3 + ["blue"] * 3
+    for r in res.records:
+        own = "a" if r["half"] == 1 else "b"
+        other = "b" if own == "a" else "a"
+        assert r["side1_reward"] == r[f"reward_{own}"]
+        assert r["side2_survivors"] == r[f"survivors_{other}"]
+        assert 1 <= r["length"] <= 20
+    s = res.summary()
+    assert s["wins"] + s["draws"] + s["losses"] == 6
+    assert 0.0 <= s["win_low"] <= s["win_rate"] <= s["win_high"] <= 1.0
+    back = load_faceoff_json(res.to_json(tmp_path / "f.json"))
+    assert back.summary() == s
+    csv = res.to_csv(tmp_path / "f.csv").read_text().splitlines()
+    assert len(csv) == 7 and "side1_result" in csv[0]
+
+
+def test_random_vs_scripted() -> None:
+    res = faceoff(
+        "random",
+        "scripted",
+        task="battle",
+        task_options={"max_steps": 100},
+        rounds=10,
+        num_envs=5,
+        progress=False,
+    )
+    s = res.summary()
+    assert s["losses"] >= 8, s  # scripted (side 2) wins nearly every round
+    assert s["side2_mean_survivors"] > s["side1_mean_survivors"]
+
+
+def test_bad_inputs_one_line_errors(runs: dict[str, Path], tmp_path: Path) -> None:
+    cases = []
+    missing = tmp_path / "nope"
+    cases.append((missing, "no such run directory"))
+    afile = runs["gamfq"] / "episodes.jsonl"
+    cases.append((afile, "not a directory"))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases.append((empty, "no checkpoints"))
+    bad = tmp_path / "bad"
+    shutil.copytree(runs["gamfq"], bad)
+    (bad / "checkpoints" / "final.pt").write_bytes(b"\x00garbage" * 50)
+    cases.append((bad, "corrupted checkpoint"))
+    for path, what in cases:
+        with pytest.raises(RunError) as err:
+            load_run(path)
+        msg = str(err.value)
+        assert what in msg and str(path) in msg and "\n" not in msg, msg
+    with pytest.raises(RunError) as err:
+        faceoff(runs["gamfq"], runs["pp"], rounds=2, progress=False)
+    msg = str(err.value)
+    assert "different tasks" in msg and str(runs["pp"]) in msg and "\n" not in msg
+    with pytest.raises(RunError, match="--task"):
+        faceoff("random", "scripted", rounds=2, progress=False)
+
+
+def test_faceoff_cli_fails_fast(runs: dict[str, Path], tmp_path: Path, capsys) -> None:
+    cli = _script("faceoff")
+    assert cli.main([str(tmp_path / "nope"), "random", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "nope" in err
+    assert cli.main([str(runs["gamfq"]), str(runs["pp"]), "--out", str(tmp_path)]) == 2
+    out = tmp_path / "res"
+    rc = cli.main(
+        [str(runs["gamfq"]), "scripted", "--rounds", "2", "--out", str(out), "--no-progress"]
+    )
+    assert rc == 0 and len(list(out.glob("*.json"))) == 1 and len(list(out.glob("*.csv"))) == 1
+
+
+def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> None:
+    t = round_robin(
+        [runs["gamfq"], runs["mfq"], "scripted"],
+        rounds=2,
+        num_envs=1,
+        n_boot=20,
+        progress=False,
+        save_dir=tmp_path / "faceoffs",
+    )
+    assert len(t.matches) == 3
+    assert len(t.paper_elo) == 6  # 3 algorithm pairs x 2 rows
+    assert {r["group1"] for r in t.paper_elo} == {1, 2}
+    assert len(t.ratings["run"]) == 3 and len(t.ratings["algo"]) == 3
+    for r in t.ratings["run"]:
+        assert r["low"] <= r["rating"] <= r["high"]
+    md, js = t.write(tmp_path)
+    text = md.read_text()
+    assert "ELO Score1" in text and "GAMFQ-1" in text and "Bradley-Terry" in text
+    assert len(json.loads(js.read_text())["matches"]) == 3
+    assert len(list((tmp_path / "faceoffs").glob("faceoff_*.json"))) == 3
+
+
+def test_report_markdown_and_pngs(runs: dict[str, Path], tmp_path: Path) -> None:
+    folder = tmp_path / "runs"
+    shutil.copytree(runs["gamfq"].parent, folder)
+    rc = _script("report").main([str(folder), "--faceoff-rounds", "2", "--num-envs", "1"])
+    assert rc == 0
+    md = (folder / "report.md").read_text()
+    assert "## Runs" in md and "gamfq_s0" in md and "mfq_s0" in md
+    assert "Radius ablation" in md and "Face-offs" in md
+    pngs = {p.name for p in folder.glob("*.png")}
+    assert {"curves_battle_team.png", "faceoff_bars.png", "radius_ablation_battle.png"} <= pngs
+    for name in pngs:
+        assert f"]({name})" in md
+
+
+def test_render_gif(runs: dict[str, Path], tmp_path: Path) -> None:
+    import imageio.v2 as imageio
+
+    gif = tmp_path / "round.gif"
+    rc = _script("render").main(
+        [str(runs["gamfq"]), "scripted", "--out", str(gif), "--max-steps", "6", "--scale", "1"]
+    )
+    assert rc == 0 and gif.is_file()
+    frames = imageio.mimread(gif)
+    assert len(frames) >= 2 and frames[0].ndim == 3
+
+
+def test_world_mismatch_is_reported() -> None:
+    from gamfq_trl.evaluation.runs import LoadedRun, eval_env_options
+
+    def fake(path: str, **env) -> LoadedRun:
+        return LoadedRun(
+            Path(path), path, "mfq", "battle", config={"env": {"task": "battle", **env}}
+        )
+
+    # defaults spelled out equal defaults left out; radius/max_steps may differ
+    same = eval_env_options(
+        [fake("/r1", max_steps=30), fake("/r2", map_size=28, radius=4)], "battle"
+    )
+    assert same == {"max_steps": 30}
+    with pytest.raises(RunError, match=r"/r1 and /r2: .*map_size"):
+        eval_env_options([fake("/r1"), fake("/r2", map_size=30)], "battle")

@@ -1,0 +1,269 @@
+"""Action tables against a live MAgent2 GridWorld, and the fixed opponents."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import magent2
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from gamfq_trl.evaluation.actions import (
+    ActionTable,
+    action_table,
+    attack_offsets,
+    move_offsets,
+)
+from gamfq_trl.evaluation.opponents import RandomPolicy, ScriptedPolicy, make_opponent
+from gamfq_trl.evaluation.stats import battle_winner
+
+gw = magent2.gridworld
+
+try:
+    from gamfq_trl.envs import make_env
+except ImportError as exc:  # the env is written in parallel
+    make_env = None
+    _ENV_ERROR = f"gamfq_trl.envs.make_env is not importable: {exc}"
+else:
+    _ENV_ERROR = ""
+needs_env = pytest.mark.skipif(make_env is None, reason=_ENV_ERROR)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread() -> Iterator[None]:
+    """Tiny tensors: one thread is faster and immune to a busy machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+# ----------------------------------------------------------------------------- GridWorld
+
+ROLES = {  # role: (width, speed, attack radius)
+    "small": (1, 2.0, 1.5),
+    "predator": (2, 2.0, 2.0),
+    "prey": (1, 2.5, 0.0),
+}
+
+
+def _world(width: int, speed: float, attack: float, map_size: int = 20) -> gw.GridWorld:
+    """One acting group plus a static 1x1 target group; hitting a target pays +1."""
+    cfg = gw.Config()
+    cfg.set({"map_width": map_size, "map_height": map_size})
+    cfg.set({"minimap_mode": False, "embedding_size": 10})
+    actor = cfg.register_agent_type(
+        "actor",
+        {
+            "width": width,
+            "length": width,
+            "hp": 10,
+            "speed": speed,
+            "view_range": gw.CircleRange(6),
+            "attack_range": gw.CircleRange(attack),
+            "damage": 2,
+        },
+    )
+    target = cfg.register_agent_type(
+        "target",
+        {"width": 1, "length": 1, "hp": 10, "speed": 0, "view_range": gw.CircleRange(1)},
+    )
+    ga, gt = cfg.add_group(actor), cfg.add_group(target)
+    a, t = gw.AgentSymbol(ga, index="any"), gw.AgentSymbol(gt, index="any")
+    cfg.add_reward_rule(gw.Event(a, "attack", t), receiver=a, value=1.0)
+    return gw.GridWorld(cfg, map_size=map_size)
+
+
+@pytest.mark.parametrize("role", list(ROLES))
+def test_move_offsets_match_gridworld(role: str) -> None:
+    width, speed, attack = ROLES[role]
+    env = _world(width, speed, attack)
+    actor = env.get_handles()[0]
+    table = action_table(role)
+    assert env.get_action_space(actor)[0] == table.n_actions == 21
+    assert table.moves == move_offsets(speed)
+    for act, (dx, dy) in enumerate(table.moves):
+        env.reset()
+        env.add_agents(actor, method="custom", pos=[[10, 10, 0]])
+        env.set_action(actor, np.array([act], dtype=np.int32))
+        env.step()
+        assert tuple(env.get_pos(actor)[0]) == (10 + dx, 10 + dy), f"action {act}"
+    assert table.moves[table.stay] == (0, 0)
+
+
+@pytest.mark.parametrize("role", ["small", "predator"])
+def test_attack_offsets_match_gridworld(role: str) -> None:
+    width, speed, attack = ROLES[role]
+    env = _world(width, speed, attack)
+    actor, target = env.get_handles()
+    table = action_table(role)
+    assert table.attacks == attack_offsets(attack, width)
+    assert len(table.attacks) == 8 and table.attack_base == 13
+    for k, (dx, dy) in enumerate(table.attacks):
+        hits = []
+        for act in range(table.attack_base, table.n_actions):
+            env.reset()
+            env.add_agents(actor, method="custom", pos=[[10, 10, 0]])
+            env.add_agents(target, method="custom", pos=[[10 + dx, 10 + dy, 0]])
+            assert env.get_num(target) == 1
+            env.set_action(actor, np.array([act], dtype=np.int32))
+            env.set_action(target, np.array([0], dtype=np.int32))
+            env.step()
+            if env.get_reward(actor)[0] > 0.5:
+                hits.append(act)
+        assert hits == [table.attack_base + k], f"target at {(dx, dy)}"
+
+
+@pytest.mark.parametrize(("width", "radius"), [(1, 2.0), (2, 1.5), (2, 2.5), (1, 1.0)])
+def test_attack_count_matches_engine(width: int, radius: float) -> None:
+    env = _world(width, 2.0, radius)
+    actor = env.get_handles()[0]
+    base, view2attack = env.get_view2attack(actor)
+    n = len(attack_offsets(radius, width))
+    assert base == 13
+    assert int((view2attack >= 0).sum()) == n
+    assert env.get_action_space(actor)[0] == 13 + n
+
+
+# ----------------------------------------------------------------------------- policies
+
+
+def _td(groups: dict[str, list[tuple[int, int]]], batch: bool = True) -> TensorDict:
+    """A tensordict with (g, position/mask); (-1, -1) marks a dead agent."""
+    data = {}
+    for g, cells in groups.items():
+        pos = torch.tensor(cells, dtype=torch.int64).reshape(-1, 2)
+        data[(g, "position")] = pos[None] if batch else pos
+        data[(g, "mask")] = (pos >= 0).all(-1)[None] if batch else (pos >= 0).all(-1)
+    return TensorDict(data, batch_size=[1] if batch else [])
+
+
+def _act(policy: ScriptedPolicy, td: TensorDict) -> list[int]:
+    return policy(td)[policy.group, "action"].reshape(-1).tolist()
+
+
+def test_scripted_battle_attacks_adjacent_enemy() -> None:
+    table = action_table("small")
+    policy = ScriptedPolicy("battle", "red", unstick=False)
+    for k, (dx, dy) in enumerate(table.attacks):
+        td = _td({"red": [(10, 10)], "blue": [(10 + dx, 10 + dy), (3, 3)]})
+        assert _act(policy, td) == [table.attack_base + k]
+
+
+def test_scripted_battle_moves_towards_nearest_and_stays_when_idle() -> None:
+    table = action_table("small")
+    policy = ScriptedPolicy("battle", "blue", unstick=False)
+    td = _td({"blue": [(5, 5), (-1, -1)], "red": [(12, 5), (20, 20)]})
+    a = _act(policy, td)
+    assert table.moves[a[0]] == (2, 0)  # straight at the nearest enemy
+    assert a[1] == table.stay  # dead
+    td = _td({"blue": [(5, 5)], "red": [(-1, -1)]})
+    assert _act(policy, td) == [table.stay]  # no living enemy
+    td = _td({"blue": [(1, 1)], "red": [(1, 1 + 5)]})
+    assert table.moves[_act(policy, td)[0]] == (0, 2)
+    td = _td({"blue": [(5, 5)], "red": [(6, 7)]})  # one step from attack range
+    dx, dy = table.moves[_act(policy, td)[0]]
+    assert max(abs(6 - 5 - dx), abs(7 - 5 - dy)) == 1  # ends adjacent, not on the enemy
+
+
+def test_scripted_unstick_attacks_obstacle_or_dodges_teammate() -> None:
+    table = action_table("small")
+    policy = ScriptedPolicy("battle", "red")
+    td = _td({"red": [(5, 5)], "blue": [(15, 5)]})
+    first = _act(policy, td)[0]
+    assert table.moves[first] == (2, 0)
+    # still in place after a move: attack towards the target (an obstacle is there)
+    assert _act(policy, td) == [table.attack_base + table.attacks.index((1, 0))]
+    # with a teammate in the way it takes some move instead of hitting the teammate
+    policy.reset_state()
+    td = _td({"red": [(5, 5), (6, 5)], "blue": [(15, 5)]})
+    _act(policy, td)
+    assert _act(policy, td)[0] < table.attack_base
+
+
+def test_scripted_predator_and_prey() -> None:
+    pred = action_table("predator")
+    policy = ScriptedPolicy("predator_prey", "predator", unstick=False)
+    for k, (dx, dy) in enumerate(pred.attacks):
+        td = _td({"predator": [(10, 10)], "prey": [(10 + dx, 10 + dy)]})
+        assert _act(policy, td) == [pred.attack_base + k]
+    td = _td({"predator": [(10, 10)], "prey": [(9, 9)]})  # diagonal corner: out of reach
+    assert _act(policy, td)[0] < pred.attack_base
+    prey = action_table("prey")
+    flee = ScriptedPolicy("predator_prey", "prey")
+    td = _td({"prey": [(10, 10)], "predator": [(12, 10), (-1, -1)]})
+    dx, dy = prey.moves[_act(flee, td)[0]]
+    assert dx < 0  # away from the predator block at x = 12..13
+    td = _td({"prey": [(1, 1)], "predator": [(3, 3)]})  # cornered: stays inside the map
+    dx, dy = prey.moves[_act(flee, td)[0]]
+    assert 1 + dx >= 1 and 1 + dy >= 1
+
+
+def test_policies_unbatched_and_batched_shapes() -> None:
+    td = _td({"red": [(5, 5), (6, 6)], "blue": [(9, 9)]}, batch=False)
+    out = ScriptedPolicy("battle", "red")(td)
+    assert out["red", "action"].shape == (2,) and out["red", "action"].dtype == torch.int64
+    g = torch.Generator().manual_seed(0)
+    td = TensorDict({("blue", "mask"): torch.ones(3, 25, dtype=torch.bool)}, [3])
+    a = RandomPolicy("blue", 21, g)(td)["blue", "action"]
+    assert a.shape == (3, 25) and a.dtype == torch.int64
+    assert int(a.min()) >= 0 and int(a.max()) < 21
+    b = RandomPolicy("blue", 21, torch.Generator().manual_seed(0))(td.clone())["blue", "action"]
+    assert torch.equal(a, b)
+    assert isinstance(make_opponent("scripted", "battle", "blue"), ScriptedPolicy)
+    assert isinstance(make_opponent("random", "battle", "blue"), RandomPolicy)
+    with pytest.raises(ValueError):
+        ScriptedPolicy("battle", "prey")
+    assert isinstance(action_table("small"), ActionTable)
+
+
+# ----------------------------------------------------------------------------- make_env
+
+
+def _rounds(task: str, pol_a: str, pol_b: str, n: int, max_steps: int, seed: int = 0) -> list:
+    """Play ``n`` rounds (one per world) and return (outcome, survivors, rewards) per world."""
+    from tensordict.nn import TensorDictSequential
+
+    env = make_env(task, num_envs=n, seed=seed, max_steps=max_steps)
+    ga, gb = env.group_names
+    g = torch.Generator().manual_seed(seed)
+
+    def build(kind: str, group: str):
+        if kind == "scripted":
+            return ScriptedPolicy.from_env(env, group, g)
+        return RandomPolicy(group, env.n_actions[group], g)
+
+    policy = TensorDictSequential(build(pol_a, ga), build(pol_b, gb))
+    ro = env.rollout(max_steps, policy=policy, break_when_any_done=False)
+    for grp in (ga, gb):  # every action is inside the env's action spec
+        assert env.full_action_spec[grp, "action"].is_in(ro[grp, "action"][:, 0])
+        assert ro[grp, "action"].dtype == torch.int64
+    first_done = ro["next", "done"][..., 0].float().argmax(1)
+    out = []
+    for b in range(n):
+        t = int(first_done[b])
+        sa = int(ro["next", ga, "mask"][b, t].sum())
+        sb = int(ro["next", gb, "mask"][b, t].sum())
+        ra = float(ro["next", ga, "reward"][b, : t + 1].sum())
+        rb = float(ro["next", gb, "reward"][b, : t + 1].sum())
+        out.append((battle_winner(sa, sb, ra, rb), (sa, sb), (ra, rb)))
+    return out
+
+
+@needs_env
+@pytest.mark.parametrize("task", ["battle", "battle_gathering"])
+def test_scripted_beats_random(task: str) -> None:
+    res = _rounds(task, "scripted", "random", n=10, max_steps=60)
+    assert sum(o == "a" for o, _, _ in res) >= 9, res
+    res = _rounds(task, "random", "scripted", n=4, max_steps=60, seed=1)  # other side
+    assert sum(o == "b" for o, _, _ in res) >= 4, res
+
+
+@needs_env
+def test_predator_prey_opponents_run() -> None:
+    scripted = _rounds("predator_prey", "scripted", "random", n=3, max_steps=40)
+    random = _rounds("predator_prey", "random", "random", n=3, max_steps=40)
+    prey_left = [sum(s[1] for _, s, _ in r) for r in (scripted, random)]
+    assert prey_left[0] < prey_left[1], prey_left  # scripted predators catch more prey
