@@ -7,10 +7,10 @@ gamma: 0.95
 tau: 0.005
 loss_function: smooth_l1
 target: boltzmann        # boltzmann (Eq. 17) | double | max
-temperature_start: 1.0   # Boltzmann exploration decays linearly ...
-temperature_end: 0.01    # ... to this over train.exploration_episodes
-epsilon_start: 0.0
-epsilon_end: 0.0
+temperature_start: 0.1   # Boltzmann temperature decays linearly ...
+temperature_end: 0.01   # ... to this over train.exploration_episodes
+epsilon_start: 1.0       # epsilon-uniform mixing: starts fully random ...
+epsilon_end: 0.05        # ... and decays with the same schedule
 reward_scale: 0.01
 gat_hidden: 64
 gat_heads: 4

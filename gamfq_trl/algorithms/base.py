@@ -49,10 +49,10 @@ class QAlgorithmConfig:
     tau: float = 0.005
     loss_function: str = "smooth_l1"
     target: str = "boltzmann"
-    temperature_start: float = 1.0
+    temperature_start: float = 0.1
     temperature_end: float = 0.01
-    epsilon_start: float = 0.0
-    epsilon_end: float = 0.0
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
     grad_clip: float = 10.0
     reward_scale: float = 0.01
 

@@ -171,9 +171,9 @@ def apply_group_radius(env: Any, radii: dict[str, int | None]) -> None:
     """Give each group of ``env`` its own neighbour radius (``None``: the task default).
 
     Runs trained with different ``env.radius`` (the radius ablation) observe with their own
-    R in a face-off. The env has one ``radius`` option for all groups, so this sets the
-    env's per-group ``radius`` table and recomputes its constants (``_precompute``), which
-    is where the batched env reads R from. Raises ``RuntimeError`` if the env lacks them.
+    R in a face-off. The env has one ``radius`` option for all groups, so this calls the
+    batched env's ``set_group_radius(group, radius)`` per group. Raises ``RuntimeError`` if
+    the env lacks it.
     """
     want = {
         g: dataclasses.replace(env.task, radius=r).group_radius(g) if r is not None else None
@@ -182,10 +182,10 @@ def apply_group_radius(env: Any, radii: dict[str, int | None]) -> None:
     want = {g: (r if r is not None else env.task.group_radius(g)) for g, r in want.items()}
     if all(env.radius.get(g) == r for g, r in want.items()):
         return
-    if not hasattr(env, "_precompute"):
+    if not hasattr(env, "set_group_radius"):
         raise RuntimeError("this env cannot use a different radius per group")
-    env.radius.update(want)
-    env._precompute()
+    for g, r in want.items():
+        env.set_group_radius(g, r)
 
 
 def _side_radius(side: LoadedRun) -> int | None:
@@ -348,14 +348,13 @@ def faceoff(
 
 
 def _transformed(base: Any, primers: list[Any]) -> Any:
-    """``base`` with ``primers`` appended (copies, so that the halves do not share them)."""
+    """``base`` with ``primers`` appended (clones, so that the halves do not share them;
+    ``Transform.clone`` also detaches a primer from the env it may already sit on)."""
     if not primers:
         return base
-    from copy import deepcopy
-
     from torchrl.envs import Compose, TransformedEnv
 
-    return TransformedEnv(base, Compose(*[deepcopy(p) for p in primers]))
+    return TransformedEnv(base, Compose(*[p.clone() for p in primers]))
 
 
 def win_interval(result: FaceoffResult) -> tuple[float, float]:

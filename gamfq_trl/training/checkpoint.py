@@ -15,9 +15,15 @@ CHECKPOINT_DIR = "checkpoints"
 
 
 def save_checkpoint(
-    path: str | Path, agents: dict[str, GroupAgent], counters: dict[str, Any], config: dict
+    path: str | Path,
+    agents: dict[str, GroupAgent],
+    counters: dict[str, Any],
+    config: dict,
+    extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write a checkpoint atomically (a crash mid-write never corrupts the previous one)."""
+    """Write a checkpoint atomically (a crash mid-write never corrupts the previous one).
+
+    ``extra`` entries (e.g. the opponent pool) are stored at the top level."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {
@@ -32,6 +38,7 @@ def save_checkpoint(
             for g, a in agents.items()
         },
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+        **(extra or {}),
     }
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(state, tmp)

@@ -3,7 +3,7 @@ rejected by Hydra before anything runs)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from hydra.core.config_store import ConfigStore
 
@@ -24,6 +24,15 @@ class TrainConfig:
         checkpoint_every: episodes between checkpoints (0: only at the end).
         resume: a run directory to continue (its checkpoints/last.pt).
         threads: torch CPU threads (0 keeps torch's default).
+        eval_every: episodes between evaluations against fixed opponents (0: never); the
+            best evaluation score keeps ``checkpoints/best.pt``.
+        eval_rounds: greedy rounds per opponent per evaluation (half on each side).
+        eval_opponents: fixed opponents to evaluate against (``random``, ``scripted``).
+        eval_num_envs: worlds played in parallel during evaluation.
+        opponent_pool: past snapshots kept per group as self-play opponents (0: off).
+        pool_every: episodes between snapshots.
+        pool_probability: chance that a collector batch is played against a snapshot (the
+            group played by the snapshot does not learn from that batch).
     """
 
     episodes: int = 300
@@ -32,10 +41,17 @@ class TrainConfig:
     replay_ratio: float = 2.0
     buffer_size: int = 3200
     warmup_steps: int = 200
-    exploration_episodes: int = 60
+    exploration_episodes: int = 30
     checkpoint_every: int = 50
     resume: str | None = None
     threads: int = 0
+    eval_every: int = 25
+    eval_rounds: int = 20
+    eval_opponents: list[str] = field(default_factory=lambda: ["random", "scripted"])
+    eval_num_envs: int = 10
+    opponent_pool: int = 0
+    pool_every: int = 20
+    pool_probability: float = 0.5
 
 
 def register_configs() -> None:

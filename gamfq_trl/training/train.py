@@ -31,7 +31,9 @@ from gamfq_trl.training.checkpoint import (
     save_checkpoint,
 )
 from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
+from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
 from gamfq_trl.training.logging import make_logger
+from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -50,6 +52,21 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"device={cfg.device!r} must be cpu, cuda or cuda:N")
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device!r} requested but no CUDA device is available")
+    for opp in t.eval_opponents:
+        if opp not in FIXED_OPPONENTS:
+            raise ValueError(f"train.eval_opponents has {opp!r}; allowed: {list(FIXED_OPPONENTS)}")
+    for name in ("eval_every", "opponent_pool"):
+        if int(t[name]) < 0:
+            raise ValueError(f"train.{name}={t[name]} must be >= 0 (0 disables)")
+    if int(t.eval_every) and (int(t.eval_rounds) < 2 or int(t.eval_num_envs) < 1):
+        raise ValueError(
+            f"train.eval_rounds={t.eval_rounds} must be >= 2 (both sides) and "
+            f"train.eval_num_envs={t.eval_num_envs} >= 1"
+        )
+    if int(t.opponent_pool) and int(t.pool_every) < 1:
+        raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
+    if not 0.0 <= float(t.pool_probability) <= 1.0:
+        raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
 
@@ -86,13 +103,12 @@ def build_agents(env: Any, cfg: DictConfig, device: torch.device) -> dict[str, G
     return agents
 
 
-def update(agents: dict[str, GroupAgent], sample, counters: dict[str, Any]) -> dict[str, float]:
-    """One gradient step per group on the same sampled env steps; soft target update.
-
-    The loss to minimise is the sum of the loss module's ``loss*`` entries."""
+def update(agents: dict[str, GroupAgent], samples, counters: dict[str, Any]) -> dict[str, float]:
+    """One gradient step per group (``samples``: one batch for all, or a dict per group),
+    then the soft target update. The loss minimised is the sum of the ``loss*`` entries."""
     out: dict[str, float] = {}
     for g, agent in agents.items():
-        losses = agent.loss(sample)
+        losses = agent.loss(samples[g] if isinstance(samples, dict) else samples)
         loss = sum(v for k, v in losses.items() if k.startswith("loss"))
         if not torch.isfinite(loss):
             raise FloatingPointError(
@@ -114,18 +130,24 @@ def update(agents: dict[str, GroupAgent], sample, counters: dict[str, Any]) -> d
 
 
 def learn(
-    agents: dict[str, GroupAgent], batch, buffer, cfg: DictConfig, counters: dict[str, Any]
+    agents: dict[str, GroupAgent],
+    batch,
+    buffers: dict[str, TensorDictReplayBuffer],
+    cfg: DictConfig,
+    counters: dict[str, Any],
 ) -> dict[str, float]:
     """All updates after one collected batch, averaged for logging.
 
     Off-policy agents: ``replay_ratio * new steps / batch_size`` replay mini-batches once the
     buffer holds ``warmup_steps``. On-policy agents (MFAC): one pass over the fresh batch."""
     off = {g: a for g, a in agents.items() if not a.on_policy}
+    off = {g: a for g, a in off.items() if len(buffers[g]) >= int(cfg.train.warmup_steps)}
     on = {g: a for g, a in agents.items() if a.on_policy}
     results: list[dict[str, float]] = []
-    if off and len(buffer) >= int(cfg.train.warmup_steps):
-        n = math.ceil(float(cfg.train.replay_ratio) * batch.numel() / buffer.batch_size)
-        results += [update(off, buffer.sample(), counters) for _ in range(n)]
+    if off:
+        n = math.ceil(float(cfg.train.replay_ratio) * batch.numel() / int(cfg.train.batch_size))
+        for _ in range(n):
+            results.append(update(off, {g: buffers[g].sample() for g in off}, counters))
     if on:
         flat = batch.reshape(-1)
         order = torch.randperm(flat.numel(), device=flat.device)
@@ -173,34 +195,54 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     ckpt_dir = run_dir / CHECKPOINT_DIR
     device = torch.device(cfg.device)
     config_dict = OmegaConf.to_container(cfg, resolve=True)
-    torch.set_num_threads(int(cfg.train.threads)) if cfg.train.threads else None
+    t = cfg.train
+    if t.threads:
+        torch.set_num_threads(int(t.threads))
 
+    # --- env, agents, one policy acting for every group
     seed_everything(int(cfg.seed))
     base_env = make_env(**env_options(cfg))
     agents = build_agents(base_env, cfg, device)
     primers = [p for a in agents.values() for p in a.primers]
-    env = TransformedEnv(base_env, Compose(*primers)) if primers else base_env
-    policy = TensorDictSequential(*[a.policy for a in agents.values()])
+    # clones: the env expands its primers' specs to its batch, the agents keep pristine ones
+    env = TransformedEnv(base_env, Compose(*[p.clone() for p in primers])) if primers else base_env
+    acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
+    policy = TensorDictSequential(*acting.values())
+    pool = None
+    if int(t.opponent_pool) > 0:
+        pool = OpponentPool(
+            acting, int(t.opponent_pool), float(t.pool_probability), random.Random(cfg.seed)
+        )
 
     counters: dict[str, Any] = {"episodes": 0, "env_steps": 0, "updates": 0}
+    counters.update(best_score=-math.inf, best_episode=0)
     if resume_state is not None:
         load_agents(resume_state, agents)
         counters.update(resume_state["counters"])
         restore_rng(resume_state)
+        if pool is not None and "pool" in resume_state:
+            pool.load_state_dict(resume_state["pool"])
         env.set_seed(int(cfg.seed) + 1000 * int(counters["episodes"]))
 
-    # the buffer keeps one entry per world step (all agents of all groups), only the keys the
-    # losses read
-    keys = sorted({k for a in agents.values() for k in a.loss.in_keys}, key=str)
-    buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(int(cfg.train.buffer_size), device=device),
-        batch_size=int(cfg.train.batch_size),
-    )
+    def checkpoint(name: str) -> None:
+        extra = {"pool": pool.state_dict()} if pool is not None else None
+        save_checkpoint(ckpt_dir / name, agents, counters, config_dict, extra)
+
+    # --- one replay buffer per off-policy group: an entry is one world step of that group,
+    # only the keys its loss reads (so a group can sit out batches it played as a snapshot)
+    buffers = {
+        g: TensorDictReplayBuffer(
+            storage=LazyTensorStorage(int(t.buffer_size), device=device),
+            batch_size=int(t.batch_size),
+        )
+        for g, a in agents.items()
+        if not a.on_policy
+    }
     num_envs = base_env.num_envs
     collector = Collector(
         env,
         policy,
-        frames_per_batch=int(cfg.train.steps_per_batch) * num_envs,
+        frames_per_batch=int(t.steps_per_batch) * num_envs,
         total_frames=-1,
         env_device="cpu",
         policy_device=device,
@@ -210,11 +252,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     logger = make_logger(cfg, run_dir)
     history = EpisodeLog(run_dir / "episodes.jsonl")
     tracker = EpisodeTracker(base_env.group_names, base_env.n_agents, num_envs)
-    total = int(cfg.train.episodes)
-    explore = max(1, int(cfg.train.exploration_episodes))
-    every = int(cfg.train.checkpoint_every)
+    total, explore = int(t.episodes), max(1, int(t.exploration_episodes))
+    eval_every, every = int(t.eval_every), int(t.checkpoint_every)
     last: dict[str, Any] = {}
     loss_log: dict[str, float] = {}
+    eval_log: dict[str, float] = {}
     start = time.time()
     bar = tqdm(total=total, initial=counters["episodes"], desc="episodes", dynamic_ncols=True)
     for a in agents.values():
@@ -224,40 +266,72 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             if counters["episodes"] >= total:
                 break
             counters["env_steps"] += batch.numel()
-            if any(not a.on_policy for a in agents.values()):
-                buffer.extend(batch.reshape(-1).select(*keys, strict=False))
-            loss_log = learn(agents, batch, buffer, cfg, counters) or loss_log
+            snapshot_group = pool.opponent if pool is not None else None
+            learners = {g: a for g, a in agents.items() if g != snapshot_group}
+            for g in learners:
+                if g in buffers:
+                    keys = agents[g].loss.in_keys
+                    buffers[g].extend(batch.reshape(-1).select(*keys, strict=False))
+            loss_log = learn(learners, batch, buffers, cfg, counters) or loss_log
             stats = batch_stats(batch, agents)
+            due_eval = due_pool = False
             for rec in tracker.update(batch):
                 counters["episodes"] += 1
+                ep = counters["episodes"]
                 rec.update(stats)
                 rec.update(loss_log)
                 rec.update(
-                    episode=counters["episodes"],
+                    episode=ep,
                     env_steps=counters["env_steps"],
                     updates=counters["updates"],
                     temperature=next(iter(agents.values())).selector.temperature,
+                    epsilon=next(iter(agents.values())).selector.epsilon,
+                    snapshot_opponent=snapshot_group or "",
                     wall_time=time.time() - start,
                 )
+                due_eval |= bool(eval_every) and ep % eval_every == 0
+                due_pool |= pool is not None and ep % int(t.pool_every) == 0
+                if due_eval:
+                    eval_log = evaluate_against_fixed(
+                        agents,
+                        config_dict,
+                        run_dir,
+                        list(t.eval_opponents),
+                        int(t.eval_rounds),
+                        int(t.eval_num_envs),
+                        int(cfg.seed) + 7919,
+                    )
+                    rec.update(eval_log)
+                    if eval_log["eval/score"] > counters["best_score"]:
+                        counters.update(best_score=eval_log["eval/score"], best_episode=ep)
+                        checkpoint("best.pt")
+                    due_eval = False
                 last = rec
                 history.write(rec)
                 if logger is not None:
                     for k, v in rec.items():
-                        logger.log_scalar(k, v, step=counters["episodes"])
+                        if isinstance(v, int | float):
+                            logger.log_scalar(k, v, step=ep)
                 bar.update(1)
-                bar.set_postfix(_postfix(rec, base_env.group_names), refresh=False)
-                if every and counters["episodes"] % every == 0:
-                    save_checkpoint(ckpt_dir / "last.pt", agents, counters, config_dict)
-                if counters["episodes"] >= total:
+                bar.set_postfix(_postfix(rec, base_env.group_names, eval_log), refresh=False)
+                if every and ep % every == 0:
+                    checkpoint("last.pt")
+                if ep >= total:
                     break
+            if due_pool:
+                pool.snapshot()
+            if pool is not None:
+                pool.next_batch()
             for a in agents.values():
                 a.set_progress(counters["episodes"] / explore)
     finally:
         bar.close()
         history.close()
         collector.shutdown()
-    save_checkpoint(ckpt_dir / "last.pt", agents, counters, config_dict)
-    save_checkpoint(ckpt_dir / "final.pt", agents, counters, config_dict)
+    checkpoint("last.pt")
+    checkpoint("final.pt")
+    if not (ckpt_dir / "best.pt").exists():
+        checkpoint("best.pt")  # no evaluation ran: the final networks are the best we know
     if (
         logger is not None
         and hasattr(logger, "experiment")
@@ -267,7 +341,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return last
 
 
-def _postfix(rec: dict[str, Any], groups: tuple[str, ...]) -> dict[str, str]:
+def _postfix(
+    rec: dict[str, Any], groups: tuple[str, ...], eval_log: dict[str, float]
+) -> dict[str, str]:
     out = {}
     for g in groups:
         out[g[:4]] = f"r{rec[f'{g}/reward']:.0f} k{rec[f'{g}/kills']} s{rec[f'{g}/survivors']}"
@@ -275,4 +351,7 @@ def _postfix(rec: dict[str, Any], groups: tuple[str, ...]) -> dict[str, str]:
         out["loss"] = f"{rec[f'{groups[0]}/loss']:.3f}"
     if f"{groups[0]}/entropy" in rec:
         out["ent"] = f"{rec[f'{groups[0]}/entropy']:.2f}"
+    for key, val in eval_log.items():
+        if key.endswith("/win_rate"):
+            out[key.split("/")[1][:4]] = f"{val:.0%}"
     return out

@@ -1,0 +1,56 @@
+"""Periodic evaluation during training: greedy face-offs of the current networks against
+fixed opponents (random, scripted), both sides, with Wilson intervals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from gamfq_trl.algorithms import GroupAgent
+
+FIXED_OPPONENTS = ("random", "scripted")
+
+
+def evaluate_against_fixed(
+    agents: dict[str, GroupAgent],
+    config: dict[str, Any],
+    run_dir: Path,
+    opponents: list[str],
+    rounds: int,
+    num_envs: int,
+    seed: int,
+) -> dict[str, float]:
+    """Face-offs of the current agents against each fixed opponent.
+
+    Returns, per opponent ``o``: ``eval/<o>/win_rate``, ``.../win_low``, ``.../win_high``
+    (Wilson 95%), ``.../margin`` (mean survivors of ours minus theirs), and ``eval/score``:
+    the mean win rate over opponents plus 0.001 x mean margin (the tie-break), used to keep
+    ``best.pt``.
+    """
+    from gamfq_trl.evaluation.faceoff import faceoff
+    from gamfq_trl.evaluation.runs import LoadedRun
+
+    current = LoadedRun(
+        path=run_dir,
+        label="training",
+        algo=config["algo"]["name"],
+        task=config["env"]["task"],
+        config=config,
+        agents=agents,
+        which="current",
+        seed=int(config["seed"]),
+    )
+    out: dict[str, float] = {}
+    wins, margins = [], []
+    for opp in opponents:
+        res = faceoff(current, opp, rounds=rounds, num_envs=num_envs, seed=seed, progress=False)
+        s = res.summary()
+        margin = float(s["side1_mean_survivors"] - s["side2_mean_survivors"])
+        out[f"eval/{opp}/win_rate"] = float(s["win_rate"])
+        out[f"eval/{opp}/win_low"] = float(s["win_low"])
+        out[f"eval/{opp}/win_high"] = float(s["win_high"])
+        out[f"eval/{opp}/margin"] = float(margin)
+        wins.append(float(s["win_rate"]))
+        margins.append(margin)
+    out["eval/score"] = sum(wins) / len(wins) + 0.001 * sum(margins) / len(margins)
+    return out

@@ -1,0 +1,92 @@
+"""An opponent pool for self-play: past snapshots of each group's policy, sampled as the
+opponent of the other group so that a policy keeps beating earlier strategies (NOTES §7: plain
+self-play drifts and at times collapses)."""
+
+from __future__ import annotations
+
+import copy
+import random
+from collections import deque
+from typing import Any
+
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+
+class SwitchablePolicy(TensorDictModuleBase):
+    """Acts with the live policy, or with a frozen snapshot while ``use_snapshot`` is set.
+
+    The collector holds this module, so switching needs no collector rebuild. The snapshot
+    copy shares the live policy's keys (and carried-state keys: an episode that straddles a
+    switch hands the LSTM state from one to the other, a small inconsistency we accept).
+    """
+
+    def __init__(self, live: TensorDictModuleBase) -> None:
+        super().__init__()
+        self.live = live
+        self.frozen = copy.deepcopy(live)
+        for p in self.frozen.parameters():
+            p.requires_grad_(False)
+        self.in_keys = list(live.in_keys)
+        self.out_keys = list(live.out_keys)
+        self.use_snapshot = False
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return (self.frozen if self.use_snapshot else self.live)(tensordict)
+
+
+class OpponentPool:
+    """Keeps the last ``size`` snapshots per group and picks who plays whom per batch.
+
+    Args:
+        policies: group -> :class:`SwitchablePolicy`.
+        size: snapshots kept per group.
+        probability: chance that a batch is played against a snapshot (else self-play).
+        rng: a seeded ``random.Random``.
+    """
+
+    def __init__(
+        self,
+        policies: dict[str, SwitchablePolicy],
+        size: int,
+        probability: float,
+        rng: random.Random,
+    ) -> None:
+        if size < 1:
+            raise ValueError(f"train.opponent_pool={size} must be >= 1 to enable the pool")
+        if not 0.0 <= probability <= 1.0:
+            raise ValueError(f"train.pool_probability={probability} must be in [0, 1]")
+        self.policies = policies
+        self.snapshots: dict[str, deque] = {g: deque(maxlen=size) for g in policies}
+        self.probability = probability
+        self.rng = rng
+        self.opponent: str | None = None
+
+    def snapshot(self) -> None:
+        """Store the current weights of every group."""
+        for g, pol in self.policies.items():
+            state = {k: v.detach().clone() for k, v in pol.live.state_dict().items()}
+            self.snapshots[g].append(state)
+
+    def next_batch(self) -> str | None:
+        """Choose the next batch's set-up; returns the group played by a snapshot (or None)."""
+        for pol in self.policies.values():
+            pol.use_snapshot = False
+        self.opponent = None
+        ready = [g for g, snaps in self.snapshots.items() if snaps]
+        if ready and self.rng.random() < self.probability:
+            g = self.rng.choice(ready)
+            pol = self.policies[g]
+            pol.frozen.load_state_dict(self.rng.choice(list(self.snapshots[g])))
+            pol.use_snapshot = True
+            self.opponent = g
+        return self.opponent
+
+    def state_dict(self) -> dict[str, Any]:
+        """Snapshots, for checkpoints."""
+        return {g: list(s) for g, s in self.snapshots.items()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore snapshots from :meth:`state_dict`."""
+        for g, snaps in state.items():
+            self.snapshots[g].extend(snaps)
