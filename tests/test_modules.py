@@ -207,3 +207,17 @@ def test_selector_dead_agents_get_noop():
     mask = torch.tensor([[True, False, True]])
     td = TensorDict({G: {"action_value": torch.randn(1, 3, A), "mask": mask}}, [1])
     assert sel(td)[G, "action"][0, 1] == 0
+
+
+def test_hard_attention_fast_pair_logits_match_naive():
+    att = HardAttention(8, 16, group=G)
+    net = att.module
+    with torch.no_grad():
+        net.norm.weight.uniform_(0.5, 1.5)
+        net.norm.bias.uniform_(-0.5, 0.5)
+    feature = torch.randn(3, 6, 8) * 2 + 1
+    index = torch.randint(6, (3, 6, 4))
+    neigh = torch.stack([feature[b][index[b]] for b in range(3)])
+    own = feature.unsqueeze(-2).expand_as(neigh)
+    naive = net.mlp(net.norm(torch.cat([own, neigh], dim=-1)))
+    torch.testing.assert_close(net.pair_logits(feature, index), naive, atol=1e-5, rtol=1e-4)

@@ -7,8 +7,8 @@ gamma: 0.95
 tau: 0.005
 loss_function: smooth_l1
 target: boltzmann
-temperature_start: 0.1   # Boltzmann temperature decays linearly ...
-temperature_end: 0.01   # ... to this over train.exploration_episodes
+temperature_start: 1.0   # Boltzmann temperature (relative to the std of Q) decays ...
+temperature_end: 0.05    # ... to this over train.exploration_episodes
 epsilon_start: 1.0       # epsilon-uniform mixing: starts fully random ...
 epsilon_end: 0.05        # ... and decays with the same schedule
 reward_scale: 0.01

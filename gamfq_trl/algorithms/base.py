@@ -34,7 +34,8 @@ class QAlgorithmConfig:
         loss_function: ``smooth_l1`` (Huber), ``l2`` or ``l1``.
         target: ``boltzmann`` (Eq. 17), ``double`` or ``max``.
         temperature_start, temperature_end: Boltzmann exploration schedule (Eq. 18, read as a
-            decaying temperature; see ``gamfq_trl.modules.exploration``).
+            decaying temperature relative to the spread of Q; see
+            ``gamfq_trl.modules.exploration``).
         epsilon_start, epsilon_end: epsilon-uniform mixing schedule.
         grad_clip: max gradient norm.
         reward_scale: rewards are multiplied by this in the TD target (kills pay 200;
@@ -49,8 +50,8 @@ class QAlgorithmConfig:
     tau: float = 0.005
     loss_function: str = "smooth_l1"
     target: str = "boltzmann"
-    temperature_start: float = 0.1
-    temperature_end: float = 0.01
+    temperature_start: float = 1.0
+    temperature_end: float = 0.05
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     grad_clip: float = 10.0

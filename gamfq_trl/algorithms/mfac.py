@@ -54,6 +54,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
         temperature_start=cfg.actor_temperature,
         temperature_end=cfg.actor_temperature,
         action_value_key=(group, "logits"),
+        relative=False,
     )
     loss = MeanFieldActorCriticLoss(
         network,

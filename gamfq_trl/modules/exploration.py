@@ -2,9 +2,14 @@
 
 Eq. 18 writes ``exp(-beta Q)`` and Table 1 calls beta an exploration rate decaying from 1 to
 0; read literally that prefers the worst actions and gets *more* random over training. We read
-it as an exploration strength: a softmax over ``Q / temperature`` whose temperature decays from
+it as an exploration strength: a softmax over Q whose temperature decays from
 ``temperature_start`` (near uniform) to ``temperature_end`` (near greedy), optionally mixed
 with an epsilon-uniform floor. The training loop anneals both with :meth:`set_progress`.
+
+The temperature is relative to the spread of each agent's Q-values (``Q / (T * std_a Q)``):
+with rewards scaled by 1/100, Q differences between actions are ~1e-3, and any absolute
+temperature that explores early leaves the policy uniform for most of training (measured:
+entropy still 2.93 of the maximum 3.04 after 34 episodes with T decaying to 0.01).
 """
 
 from __future__ import annotations
@@ -16,13 +21,21 @@ from tensordict.nn.probabilistic import InteractionType, interaction_type
 from tensordict.utils import NestedKey
 
 
-def boltzmann_probs(action_value: torch.Tensor, temperature: float, epsilon: float = 0.0):
-    """``(1 - epsilon) softmax(Q / T) + epsilon / A``; ``T <= 0`` means greedy."""
+def boltzmann_probs(
+    action_value: torch.Tensor, temperature: float, epsilon: float = 0.0, relative: bool = True
+) -> torch.Tensor:
+    """``(1 - epsilon) softmax(Q / (T s)) + epsilon / A``; ``T <= 0`` means greedy.
+
+    ``s`` is the standard deviation of Q over actions (per agent) when ``relative``, else 1.
+    """
     n = action_value.shape[-1]
     if temperature <= 0:
         probs = torch.nn.functional.one_hot(action_value.argmax(-1), n).to(action_value.dtype)
     else:
-        probs = torch.softmax(action_value / temperature, dim=-1)
+        scale = temperature
+        if relative:
+            scale = temperature * action_value.std(-1, keepdim=True).clamp_min(1e-8)
+        probs = torch.softmax(action_value / scale, dim=-1)
     if epsilon > 0:
         probs = (1.0 - epsilon) * probs + epsilon / n
     return probs
@@ -40,6 +53,8 @@ class BoltzmannActionSelector(TensorDictModuleBase):
         group: agent group.
         temperature_start, temperature_end: Boltzmann temperature schedule.
         epsilon_start, epsilon_end: epsilon-uniform mixing schedule (0 disables).
+        relative: temperature relative to the per-agent std of Q over actions (default);
+            ``False`` uses ``softmax(Q / T)``.
 
     Example:
         >>> import torch
@@ -56,9 +71,10 @@ class BoltzmannActionSelector(TensorDictModuleBase):
         *,
         group: str = "agents",
         temperature_start: float = 1.0,
-        temperature_end: float = 0.01,
+        temperature_end: float = 0.05,
         epsilon_start: float = 0.0,
         epsilon_end: float = 0.0,
+        relative: bool = True,
         action_value_key: NestedKey | None = None,
         mask_key: NestedKey | None = None,
         action_key: NestedKey | None = None,
@@ -80,6 +96,7 @@ class BoltzmannActionSelector(TensorDictModuleBase):
         self.schedule = (temperature_start, temperature_end, epsilon_start, epsilon_end)
         self.temperature = temperature_start
         self.epsilon = epsilon_start
+        self.relative = relative
 
     def set_progress(self, fraction: float) -> None:
         """Anneal linearly: ``fraction`` 0 gives the start values, >= 1 the end values."""
@@ -95,7 +112,7 @@ class BoltzmannActionSelector(TensorDictModuleBase):
             probs = boltzmann_probs(q, 0.0)
             action = q.argmax(-1)
         else:
-            probs = boltzmann_probs(q, self.temperature, self.epsilon)
+            probs = boltzmann_probs(q, self.temperature, self.epsilon, self.relative)
             action = torch.multinomial(probs.reshape(-1, q.shape[-1]), 1).reshape(q.shape[:-1])
         entropy = -(probs * probs.clamp_min(1e-12).log()).sum(-1)
         action = torch.where(mask, action, torch.zeros_like(action))

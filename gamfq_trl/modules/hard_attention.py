@@ -20,12 +20,36 @@ class _HardAttentionNet(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(2 * dim, hidden), nn.ReLU(), nn.Linear(hidden, 2))
         self.tau = tau
 
+    def pair_logits(self, feature: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        """``MLP(LN(e_j || e_i))`` for every agent j and neighbour slot, ``[*B, n, K, 2]``.
+
+        Exact, but without materialising the ``[*B, n, K, 2D]`` pair features: the first
+        linear layer of LN-then-Linear splits into per-agent projections, and the pair's
+        LayerNorm statistics come from per-agent sums. The pair MLP is the hot spot of the
+        GAMFQ update; this makes its first layer O(K H) per agent instead of O(K D H).
+        """
+        d = feature.shape[-1]
+        first = self.mlp[0]
+        w = first.weight * self.norm.weight  # fold the LN gain into the linear layer
+        w_own, w_other = w[:, :d], w[:, d:]
+        bias = first.bias + first.weight @ self.norm.bias
+        proj_own = feature @ w_own.T  # [*B, n, H]
+        proj_other = feature @ w_other.T
+        w_sum = w.sum(-1)  # the projection of the pair mean
+        stats = torch.stack([feature.sum(-1), feature.pow(2).sum(-1)], dim=-1)  # [*B, n, 2]
+        gathered = gather_neighbors(torch.cat([proj_other, stats], dim=-1), index)
+        other, other_stats = gathered[..., :-2], gathered[..., -2:]
+        total = stats.unsqueeze(-2) + other_stats  # [*B, n, K, 2]
+        mean = total[..., :1] / (2 * d)
+        var = (total[..., 1:] / (2 * d) - mean.pow(2)).clamp_min(0.0)
+        inv_std = torch.rsqrt(var + self.norm.eps)
+        hidden = (proj_own.unsqueeze(-2) + other - mean * w_sum) * inv_std + bias
+        return self.mlp[2](self.mlp[1](hidden))
+
     def forward(
         self, feature: torch.Tensor, index: torch.Tensor, mask: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        neigh = gather_neighbors(feature, index)  # [*B, n, K, D]
-        own = feature.unsqueeze(-2).expand_as(neigh)
-        logits = self.mlp(self.norm(torch.cat([own, neigh], dim=-1)))  # [*B, n, K, 2]
+        logits = self.pair_logits(feature, index)  # [*B, n, K, 2]
         itype = interaction_type()
         if itype in (InteractionType.DETERMINISTIC, InteractionType.MODE):
             keep = (logits[..., 1] > logits[..., 0]).to(feature.dtype)

@@ -47,6 +47,8 @@ class MeanFieldDQNLoss(LossModule):
         loss_function: ``"smooth_l1"`` (Huber, default), ``"l2"`` or ``"l1"``.
         target: one of ``"boltzmann"``, ``"double"``, ``"max"``.
         temperature: Boltzmann temperature for ``target="boltzmann"``.
+        relative_temperature: the temperature is relative to the per-agent std of Q over
+            actions, as in :class:`~gamfq_trl.modules.BoltzmannActionSelector`.
         reward_scale: rewards are multiplied by this (kill rewards of 200 are large).
         delay_value: keep a target network (default ``True``).
         group: sets the default keys to ``(group, ...)``.
@@ -111,6 +113,7 @@ class MeanFieldDQNLoss(LossModule):
         target: str = "boltzmann",
         temperature: float = 1.0,
         reward_scale: float = 1.0,
+        relative_temperature: bool = True,
         delay_value: bool = True,
         group: str | None = None,
     ) -> None:
@@ -127,6 +130,7 @@ class MeanFieldDQNLoss(LossModule):
         self.loss_function = loss_function
         self.target = target
         self.temperature = temperature
+        self.relative_temperature = relative_temperature
         self.reward_scale = reward_scale
         if group is not None:
             self.set_keys(
@@ -173,7 +177,7 @@ class MeanFieldDQNLoss(LossModule):
             else:
                 next_q = self._q_values(next_td, self.q_network_params)
                 temperature = self.temperature if self.target == "boltzmann" else 0.0
-                probs = boltzmann_probs(next_q, temperature)
+                probs = boltzmann_probs(next_q, temperature, relative=self.relative_temperature)
                 value = (probs * next_q_target).sum(-1, keepdim=True)
             reward = next_td.get(self.tensor_keys.reward) * self.reward_scale
             not_terminal = 1.0 - next_td.get(self.tensor_keys.terminated).to(reward.dtype)
