@@ -288,3 +288,165 @@ def test_hydra_env_configs(task):
     cfg = OmegaConf.to_container(OmegaConf.load(path))
     env = make_env(**cfg)
     assert env.task.name == task and env.n_agents == EXPECTED[task]
+
+
+# ---------------------------------------------------------------- food layout
+
+
+def _reachable(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
+    """4-connected BFS over ``free`` cells from ``start``."""
+    from collections import deque
+
+    seen = np.zeros_like(free)
+    seen[start] = True
+    todo = deque([start])
+    while todo:
+        x, y = todo.popleft()
+        for nx, ny in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+            if free[nx, ny] and not seen[nx, ny]:
+                seen[nx, ny] = True
+                todo.append((nx, ny))
+    return seen
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_food_leaves_teams_connected(seed):
+    """Every red agent can walk to every blue agent at reset without eating food."""
+    env = make_env("battle_gathering", seed=seed)
+    env.reset()
+    st = env.state_arrays()
+    m, N = env.task.map_size, env._N
+    pos, alive = st["position"][0], st["alive"][0]
+    assert alive.all() and alive[N:].sum() == 223
+    free = np.zeros((m, m), dtype=bool)
+    free[1:-1, 1:-1] = True  # the engine's wall border
+    fx, fy = pos[N:].T
+    free[fx, fy] = False
+    red, blue = pos[: env.n_agents["red"]], pos[env.n_agents["red"] : N]
+    seen = _reachable(free, tuple(red[0]))
+    assert seen[red[:, 0], red[:, 1]].all() and seen[blue[:, 0], blue[:, 1]].all()
+    # food keeps off the team blocks: no food within one cell (8-neighbourhood) of an agent
+    cheb = np.abs(pos[N:, None] - pos[None, :N]).max(-1)
+    assert cheb.min() >= 2
+
+
+def test_food_layout_is_fixed():
+    """The layout does not depend on the seed or on which side red starts."""
+    cells = set()
+    for seed in range(4):
+        env = make_env("battle_gathering", seed=seed)
+        env.reset()
+        cells.add(tuple(map(tuple, env.state_arrays()["position"][0, env._N :].tolist())))
+    assert len(cells) == 1
+
+
+# ---------------------------------------------------------------- per-group radius
+
+
+def test_set_group_radius():
+    kw = dict(seed=5, max_neighbors=50)
+    mixed, small, big = (make_env("battle", radius=r, **kw) for r in (3, 3, 8))
+    mixed.set_group_radius("blue", 8)
+    assert mixed.radius == {"red": 3, "blue": 8}
+    acts = _random_actions(mixed, 6)
+    rm, rs, rb = _run(mixed, acts), _run(small, acts), _run(big, acts)
+    for key in ("observation", "neighbor_index", "neighbor_mask"):
+        assert (rm["next", "red", key] == rs["next", "red", key]).all()
+        assert (rm["next", "blue", key] == rb["next", "blue", key]).all()
+    assert not (rs["next", "blue", "neighbor_mask"] == rb["next", "blue", "neighbor_mask"]).all()
+
+
+@pytest.mark.parametrize(
+    "group, radius, pattern",
+    [("green", 3, r"group='green'.*red, blue"), ("red", 0, r"radius=0"), ("red", 2.5, r"2\.5")],
+)
+def test_set_group_radius_bad(group, radius, pattern):
+    env = make_env("battle", seed=0)
+    with pytest.raises(ValueError, match=pattern) as exc:
+        env.set_group_radius(group, radius)
+    assert "\n" not in str(exc.value) and env.radius == {"red": 6, "blue": 6}
+
+
+# ---------------------------------------------------------------- regression pins
+# Digests of seeded rollouts, recorded before the speed work on the batched env: any change
+# of the outputs for a seed (values, dtypes, keys) changes them. Re-pin only on purpose.
+
+
+def _digest(td) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for key in sorted(td.keys(True, True), key=str):
+        v = td.get(key)
+        if v.is_floating_point():
+            v = v + 0.0  # -0.0 -> 0.0: equal values, whatever the sign of a zero
+        h.update(repr((key, v.dtype, tuple(v.shape))).encode())
+        h.update(v.contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+PINNED = {
+    "battle": "75cfd72542d4d8d7",
+    "battle_gathering": "05610654d506aba3",
+    "predator_prey": "8f03dff4b99d47e3",
+    "battle_view_all": "863046da88aaec3f",
+    "collector": "b0cabda4cc66a902",
+}
+
+
+def _pinned_rollout(name):
+    opts = {"battle_view_all": dict(task="battle", view_grid=True, neighborhood="all", radius=4)}
+    env = make_env(**opts.get(name, {"task": name}), num_envs=2, seed=11, max_steps=25)
+    roll = _run(env, _random_actions(env, 30, seed=1))  # crosses a truncation (no reset)
+    return roll
+
+
+@pytest.mark.parametrize("name", ["battle", "battle_gathering", "predator_prey", "battle_view_all"])
+def test_pinned_rollout(name):
+    assert _digest(_pinned_rollout(name)) == PINNED[name]
+
+
+def _collector_batch():
+    """Collector with partial resets: 2 small predator-prey worlds whose prey die at
+    different steps, random actions from torch's seeded global RNG."""
+    from torchrl.collectors import Collector
+
+    env = make_env(
+        "predator_prey", num_envs=2, seed=3, max_steps=40, map_size=16, n_predator=12, n_prey=2
+    )
+    torch.manual_seed(0)
+    coll = Collector(
+        env, None, frames_per_batch=160, total_frames=160, auto_register_policy_transforms=False
+    )
+    batch = next(iter(coll))
+    coll.shutdown()
+    return batch
+
+
+def test_pinned_collector_partial_resets():
+    batch = _collector_batch()
+    done = batch["next", "done"][..., 0]  # [2, T]
+    assert done.any() and not (done[0] == done[1]).all()  # the worlds reset at different steps
+    assert _digest(batch.exclude("collector")) == PINNED["collector"]
+
+
+def test_step_and_maybe_reset_matches_envbase():
+    """The env's step_and_maybe_reset equals torchrl's generic one, across partial resets."""
+    from torchrl.envs import EnvBase
+
+    kw = dict(num_envs=2, seed=3, max_steps=40, map_size=16, n_predator=12, n_prey=2)
+    fast, slow = make_env("predator_prey", **kw), make_env("predator_prey", **kw)
+    acts = _random_actions(fast, 90)
+    ta, tb = fast.reset(), slow.reset()
+    ta["extra", "x"] = tb["extra", "x"] = torch.zeros(2, 3)  # other root entries are kept
+    resets = 0
+    for a in acts:
+        for g, v in a.items():
+            ta[g, "action"], tb[g, "action"] = v, v.clone()
+        sa, ta = fast.step_and_maybe_reset(ta)
+        sb, tb = EnvBase._step_and_maybe_reset(slow, tb)
+        resets += int(sa["next", "done"].sum())
+        for x, y in ((sa, sb), (ta, tb)):
+            assert set(x.keys(True, True)) == set(y.keys(True, True))
+            assert all((x[k] == y[k]).all() for k in y.keys(True, True))
+    assert resets >= 3

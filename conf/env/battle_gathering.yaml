@@ -16,7 +16,7 @@ step_reward: -0.005     # reward every step
 dead_penalty: -0.1      # reward on dying
 attack_penalty: -0.1    # reward for any attack (attacking empty cells)
 attack_opponent_reward: 0.2  # extra reward for attacking an enemy
-n_food: 223             # food cells (a plus-shaped block + scattered 2x2 squares)
+n_food: 223             # food cells (a plus sign short of the borders + scattered 2x2 squares)
 food_hp: 25.0           # hit points of one food cell
 food_kill_reward: 80.0  # reward for destroying a food cell
 attack_food_reward: 0.5 # reward for attacking food

@@ -11,11 +11,13 @@ output TensorDict directly, without touching the specs at step time.
 
 from __future__ import annotations
 
+import ctypes
 from typing import Any
 
 import magent2
 import numpy as np
 import torch
+from magent2.c_lib import _LIB
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
@@ -30,6 +32,40 @@ OWN_FEATURES = ("hp", "x", "y")
 #: names of the columns of each of the K neighbour slots that follow
 SLOT_FEATURES = ("present", "teammate", "enemy", "food", "hp", "dx", "dy")
 _BIG = np.int64(1 << 30)
+_ROOT_SKIP = frozenset({"next", "done", "terminated", "truncated", "_reset"})
+_GROUP_SKIP = frozenset({"done", "terminated", "truncated", "_reset", "reward"})
+_FAR_ROW, _FAR_COL = np.int64(1 << 26), np.int64(-(1 << 26))  # positions of dead entities
+_FLOAT_P, _INT_P, _BOOL_P = (
+    ctypes.POINTER(ctypes.c_float),
+    ctypes.POINTER(ctypes.c_int32),
+    ctypes.POINTER(ctypes.c_bool),
+)
+
+
+class _GroupIO:
+    """Preallocated engine buffers of one engine group of one world, with their ctypes
+    pointers, so a step calls MAgent2's C functions directly (what ``GridWorld.get_pos``,
+    ``get_observation``, ... do, minus their per-call ``get_num`` and allocations)."""
+
+    def __init__(self, world: Any, handle: Any, n: int) -> None:
+        n = max(n, 1)
+        self.handle = handle
+        self.view = np.empty((n, *world.view_space[handle.value]), dtype=np.float32)
+        self.feat = np.empty((n, *world.feature_space[handle.value]), dtype=np.float32)
+        self.obs_p = (_FLOAT_P * 2)()
+        self.obs_p[0] = self.view.ctypes.data_as(_FLOAT_P)
+        self.obs_p[1] = self.feat.ctypes.data_as(_FLOAT_P)
+        self.act = np.empty(n, dtype=np.int32)
+        self.act_p = self.act.ctypes.data_as(_INT_P)
+        self.rew = np.empty(n, dtype=np.float32)
+        self.rew_p = self.rew.ctypes.data_as(_FLOAT_P)
+        self.alive = np.empty(n, dtype=bool)
+        self.alive_p = self.alive.ctypes.data_as(_BOOL_P)
+        self.pos = np.empty((n, 2), dtype=np.int32)
+        self.pos_p = self.pos.ctypes.data_as(_INT_P)
+        c0, c1 = self.view.shape[1] // 2, self.view.shape[2] // 2
+        # own-group hp channel at the view centre, as a strided view of the buffer
+        self.hp = self.view[:, c0, c1, 2]
 
 
 class MAgentBatchedEnv(EnvBase):
@@ -98,8 +134,20 @@ class MAgentBatchedEnv(EnvBase):
         self._rngs: list[np.random.Generator] = []
         self._set_seed(seed)
         self._alloc_state()
+        self._games = [w.game for w in self._worlds]
+        counts = [*sizes, self._n_food] if self._n_food else sizes
+        self._io = [
+            [_GroupIO(w, h, n) for h, n in zip(w.get_handles(), counts)] for w in self._worlds
+        ]
+        self._done_c = ctypes.c_int32()
+        self._done_ref = ctypes.byref(self._done_c)
         self._precompute()
         self._make_specs()
+        self._group_set = frozenset(self.group_names)
+        self._from_next = {
+            g: (*self.observation_spec[g].keys(), "done", "terminated", "truncated")
+            for g in self.group_names
+        }
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -231,32 +279,44 @@ class MAgentBatchedEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         B, N, G = self.num_envs, self._N, self._G
         act = torch.cat([tensordict.get((g, "action")) for g in self.group_names], -1)
-        act = act.reshape(B, N).numpy().astype(np.int32)
+        act = act.reshape(B, N).numpy()
         was_alive = self._alive[:, :N].copy()
         rew = np.zeros((B, N), dtype=np.float32)  # 0 for agents dead before this step
-        pos, hp, alive_all, hc = self._pos, self._hp, self._alive, self._hp_chan
+        pos, hp, alive_all = self._pos, self._hp, self._alive
+        view_grid = self.task.view_grid
+        lib, done_ref = _LIB, self._done_ref
         for b in range(B):
-            w, cols_b = self._worlds[b], self._cols[b]
-            handles = self._handles
+            game, io_b, cols_b, act_b = self._games[b], self._io[b], self._cols[b], act[b]
             for i in range(G):
-                w.set_action(handles[i], act[b, cols_b[i]])
-            w.step()
+                io, cols = io_b[i], cols_b[i]
+                if len(cols):
+                    np.take(act_b, cols, out=io.act[: len(cols)])  # casts to int32
+                    lib.env_set_action(game, io.handle, io.act_p)
+            lib.env_step(game, done_ref)
             # read rewards and alive flags before clear_dead, or the death step is lost
-            for i, h in enumerate(handles):
+            for i, io in enumerate(io_b):
                 cols = cols_b[i]
+                n = len(cols)
+                if not n:
+                    continue
+                h = io.handle
                 if i < G:
-                    rew[b, cols] = w.get_reward(h)
-                alive = w.get_alive(h)
-                pos[b, cols] = w.get_pos(h)
-                view = w.get_observation(h)[0]
-                hp[b, cols] = view[:, view.shape[1] // 2, view.shape[2] // 2, hc]
+                    lib.env_get_reward(game, h, io.rew_p)
+                    rew[b, cols] = io.rew[:n]
+                    lib.env_get_info(game, h, b"pos", io.pos_p)
+                    pos[b, cols] = io.pos[:n]
+                # (food, the group after the agents, has speed 0: its positions never change)
+                lib.env_get_info(game, h, b"alive", io.alive_p)
+                lib.env_get_observation(game, h, io.obs_p)
+                alive = io.alive[:n]
+                hp[b, cols] = io.hp[:n]
                 alive_all[b, cols] = alive
-                if self.task.view_grid and i < G:
-                    self._store_view(b, i, cols, view, alive)
+                if view_grid and i < G:
+                    self._store_view(b, i, cols, io.view[:n], alive)
                 # clear_dead keeps the survivors in order (verified on magent2 0.3.4), so the slots
                 # of the engine's next agent list are the surviving slots
                 cols_b[i] = cols[alive]
-            w.clear_dead()
+            lib.gridworld_clear_dead(game)
         alive = self._alive[:, :N]
         self._pos[~self._alive] = -1
         self._hp[~self._alive] = 0.0
@@ -297,9 +357,10 @@ class MAgentBatchedEnv(EnvBase):
             row_group
         ][:, None]
         self._inv_R = (1.0 / self._row_R).astype(np.float32)
-        self._notself = np.ones((N, M), dtype=bool)
-        self._notself[np.arange(N), np.arange(N)] = False
-        self._same = row_group[:, None] == row_group[None, :]
+        self._diag_big = np.zeros((N, M), dtype=np.int64)
+        self._diag_big[np.arange(N), np.arange(N)] = _BIG
+        same = row_group[:, None] == row_group[None, :]
+        self._other_big = np.where(same, 0, _BIG).astype(np.int64)
         self._Mp, self._Np = max(M, K), max(N, K)
         self._colM = np.arange(self._Mp, dtype=np.int64)
         self._colN = np.arange(self._Np, dtype=np.int64)
@@ -326,10 +387,15 @@ class MAgentBatchedEnv(EnvBase):
         B, N, M, K, A = self.num_envs, self._N, self._M, self._K, self._A
         pos, alive = self._pos, self._alive
         x, y = pos[..., 0], pos[..., 1]
-        xa, ya = x[:, :N, None], y[:, :N, None]
-        d = np.abs(xa - x[:, None, :]) + np.abs(ya - y[:, None, :])
-        ok = alive[:, :N, None] & alive[:, None, :] & self._notself
-        d = np.where(ok, d, _BIG)
+        # dead entities sit far away (rows and columns at different far points), so every
+        # pair involving one is out of range; the diagonal (self) gets _BIG added
+        xr = np.where(alive[:, :N], x[:, :N], _FAR_ROW)[..., None]
+        yr = np.where(alive[:, :N], y[:, :N], _FAR_ROW)[..., None]
+        xc = np.where(alive, x, _FAR_COL)[:, None]
+        yc = np.where(alive, y, _FAR_COL)[:, None]
+        d = np.abs(xr - xc)
+        d += np.abs(yr - yc)
+        d += self._diag_big
         # K nearest entities of any team for the observation slots
         ks = _smallest(_pad_big(d, self._Mp), self._Mp, self._colM, K)
         idx = ks % self._Mp
@@ -340,11 +406,14 @@ class MAgentBatchedEnv(EnvBase):
         food = valid & (team == self._G)
         mate = valid & (team == self._row_group)
         flat = idx + self._boff
+        xa, ya = x[:, :N, None], y[:, :N, None]
+        own_alive = alive[:, :N].copy()
+        prev_oh = self._eye_all[self._prev]  # zeros for dead agents (prev = -1)
         obs = np.empty((B, N, self._D), dtype=np.float32)
         obs[..., 0] = self._hp[:, :N]
         obs[..., 1] = x[:, :N] * self._inv_map
         obs[..., 2] = y[:, :N] * self._inv_map
-        obs[..., 3 : 3 + A] = self._eye_all[self._prev]
+        obs[..., 3 : 3 + A] = prev_oh
         obs[..., 3 + A] = self._last_rew * self._inv_rscale
         slots = obs[..., 4 + A :].reshape(B, N, K, 7)
         slots[..., 0] = valid
@@ -355,44 +424,91 @@ class MAgentBatchedEnv(EnvBase):
         inv_r = self._inv_R * valid
         slots[..., 5] = (x.reshape(-1)[flat] - xa) * inv_r
         slots[..., 6] = (y.reshape(-1)[flat] - ya) * inv_r
-        own_alive = alive[:, :N]
         obs *= own_alive[..., None]
         # mean-action / message-passing neighbours: teammates (or all agents) within R
         dn = d[:, :, :N]
         if self.task.neighborhood == "team":
-            dn = np.where(self._same, dn, _BIG)
+            dn = dn + self._other_big
         kn = _smallest(_pad_big(dn, self._Np), self._Np, self._colN, K)
         nmask = (kn // self._Np) < self._row_R
         nidx = np.where(nmask, kn % self._Np - self._nbase, self._own)
 
-        dev = self.device
+        # every array below is freshly allocated, so the leaves are views of them (contiguous
+        # without a copy when B == 1); the leaves of one group never alias each other
         arrays = {
             "observation": obs,
             "mask": own_alive,
-            "prev_action": obs[..., 3 : 3 + A],
+            "prev_action": prev_oh,
             "neighbor_index": nidx,
             "neighbor_mask": nmask,
-            "position": pos[:, :N],
+            "position": pos[:, :N].copy(),
         }
         if extra is not None:
             arrays.update({k: v[..., None] for k, v in extra.items()})
+        dev, new = self.device, TensorDict._new_unsafe
         groups = {}
         for g, (lo, hi) in zip(self.group_names, self._slices):
-            # copies: the leaves must not alias the env state or each other
-            leaves = {k: torch.from_numpy(v[:, lo:hi].copy()) for k, v in arrays.items()}
+            leaves = {
+                k: torch.from_numpy(np.ascontiguousarray(v[:, lo:hi])) for k, v in arrays.items()
+            }
             if self.n_actions[g] < A:
-                leaves["prev_action"] = leaves["prev_action"][..., : self.n_actions[g]]
+                leaves["prev_action"] = leaves["prev_action"][..., : self.n_actions[g]].clone()
             if self.task.view_grid:
                 leaves["view"] = torch.from_numpy(self._views[g].copy())
-            groups[g] = TensorDict._new_unsafe(leaves, batch_size=(B, hi - lo), device=dev)
-        return TensorDict._new_unsafe(groups, batch_size=self.batch_size, device=dev)
+            groups[g] = new(leaves, batch_size=(B, hi - lo), device=dev)
+        return new(groups, batch_size=self.batch_size, device=dev)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
         # _build writes every reward/done leaf with its final shape: skip torchrl's
         # per-step spec walk (reshape checks + _complete_done), a large share of step time.
         return next_tensordict_out
 
+    def _step_and_maybe_reset(
+        self, tensordict: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        """``step`` then torchrl's ``step_mdp`` (as ``EnvBase`` calls it: rewards dropped,
+        actions and other root entries kept) and ``maybe_reset``, with the ``step_mdp`` part
+        written for this env's fixed key layout instead of torchrl's generic tree walk.
+        tests/test_envs.py checks it against ``EnvBase``'s version, partial resets included."""
+        if self._post_step_mdp_hooks is not None:  # pragma: no cover - not used by this env
+            return super()._step_and_maybe_reset(tensordict)
+        tensordict = self.step(tensordict)
+        nxt = tensordict._get_str("next", None)
+        new = TensorDict._new_unsafe
+        out: dict[str, Any] = {}
+        for key, val in tensordict.items():
+            if key in _ROOT_SKIP:
+                continue
+            if key in self._group_set:
+                leaves = {k: v for k, v in val.items() if k not in _GROUP_SKIP}
+                nxt_g = nxt._get_str(key, None)
+                for k in self._from_next[key]:
+                    leaves[k] = nxt_g._get_str(k, None)
+                out[key] = new(leaves, batch_size=val.batch_size, device=val.device)
+            else:
+                out[key] = val.copy() if isinstance(val, TensorDictBase) else val
+        for k in ("done", "terminated", "truncated"):
+            out[k] = nxt._get_str(k, None)
+        tensordict_ = new(out, batch_size=tensordict.batch_size, device=tensordict.device)
+        return tensordict, self.maybe_reset(tensordict_)
+
     # ------------------------------------------------------------------ extras
+    def set_group_radius(self, group: str, radius: int) -> None:
+        """Give ``group`` its own neighbour radius R (e.g. face-offs of runs trained with
+        different ``radius``); takes effect from the next ``reset``/``step`` output.
+
+        Raises a one-line ``ValueError`` for an unknown group or a radius that is not an
+        int > 0.
+        """
+        if group not in self.group_names:
+            raise ValueError(
+                f"group={group!r} is not allowed; valid groups: {', '.join(self.group_names)}"
+            )
+        if isinstance(radius, bool) or not isinstance(radius, (int, np.integer)) or radius < 1:
+            raise ValueError(f"radius={radius!r} is not allowed; expected an int > 0")
+        self.radius[group] = int(radius)
+        self._precompute()
+
     def render_frame(self, world: int = 0) -> np.ndarray:
         """An rgb_array frame (H, W, 3) uint8 of one world (MAgent2's pygame renderer)."""
         if not hasattr(self, "_renderers"):

@@ -234,9 +234,12 @@ class BattleConfig(TaskConfig):
 class BattleGatheringConfig(BattleConfig):
     """Battle-Gathering: Multibattle plus food (hp 25, speed 0, kill reward 80).
 
-    Food layout (ours): a structured 'plus' pattern around the map centre between the two
-    teams plus 2x2 squares scattered on a lattice above and below the teams; trimmed to
-    ``n_food`` cells (223 at map 28, as in the reference).
+    Food layout (ours, deterministic): a 'plus' logo of width 2 through the map centre whose
+    arms stop short of the borders (half-length ``0.3 (map_size - 2)``: rows 6-21 at map 28),
+    plus 2x2 squares on a lattice of step 3 with one-cell corridors between them; no food
+    within one cell of an agent. The teams can always walk to each other around the logo's
+    ends without eating food (test_food_leaves_teams_connected). Trimmed to ``n_food``
+    cells, farthest squares from the centre first (223 at map 28, as in the reference).
     """
 
     name: ClassVar[str] = "battle_gathering"
@@ -284,7 +287,7 @@ class BattleGatheringConfig(BattleConfig):
         return cfg
 
     def food_cells(self, occupied: set[tuple[int, int]]) -> list[list[int]]:
-        """Deterministic food layout avoiding ``occupied`` cells and their 4-neighbours."""
+        """Deterministic food layout avoiding ``occupied`` cells and their 8 neighbours."""
         m = self.map_size
         c = m // 2
         blocked = set()
@@ -300,17 +303,24 @@ class BattleGatheringConfig(BattleConfig):
                 seen.add((x, y))
                 cells.append([x, y, 0])
 
-        # structured block: a plus sign of width 2 through the centre
-        for t in range(1, m - 1):
+        # structured block: a plus sign of width 2 through the centre; the arms stop short of
+        # the borders, so the (left/right) teams can meet around its ends
+        a = max(1, round(0.3 * (m - 2)))
+        for t in range(c - a, c + a):
             for w in (-1, 0):
                 add(c + w, t)
                 add(t, c + w)
-        # scattered 2x2 squares on a lattice of step 3
-        for x in range(1, m - 2, 3):
-            for y in range(1, m - 2, 3):
-                for dx in (0, 1):
-                    for dy in (0, 1):
-                        add(x + dx, y + dy)
+        # scattered 2x2 squares on a lattice of step 3 (one-cell corridors), nearest the
+        # centre first so that trimming to n_food drops the outermost ones
+        lattice = sorted(
+            (abs(2 * x - 2 * c + 2) + abs(2 * y - 2 * c + 2), x, y)
+            for x in range(1, m - 2, 3)
+            for y in range(1, m - 2, 3)
+        )
+        for _, x, y in lattice:
+            for dx in (0, 1):
+                for dy in (0, 1):
+                    add(x + dx, y + dy)
         return cells[: self.n_food]
 
     def placement(self, rng: np.random.Generator) -> list[list[list[int]]]:
