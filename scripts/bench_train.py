@@ -5,8 +5,9 @@ averaging (MFQ), measured side by side in one run.
     python scripts/bench_train.py --steps 300 --updates 30 --threads 2
 
 For each algorithm it times (1) acting: world steps/s of env + both groups' policies, and
-(2) learning: agent-samples/s of one mini-batch update per group (``batch_size`` world steps
-x alive agents). It then projects one episode's wall time with the default schedule
+(2) learning: agent-samples/s of one mini-batch update of every group (``batch_size`` world
+steps x alive agents of all groups). Timings are interleaved between the two pipelines and the
+best of ``--repeats`` is kept. It then projects one episode's wall time with the default schedule
 (``replay_ratio * L / batch_size`` mini-batches per group for an episode of L steps) and a
 2000-episode self-play run, and prints the GAMFQ / MFQ ratios.
 """
@@ -26,49 +27,50 @@ from gamfq_trl.envs import make_env
 from gamfq_trl.training.config import TrainConfig
 
 
-def bench_algo(algo: str, args: argparse.Namespace) -> dict[str, float]:
-    """Acting steps/s and update time for ``algo``."""
+def build(algo: str, task: str) -> dict:
+    """Env, agents and acting policy of ``algo`` (both groups)."""
     torch.manual_seed(0)
     opts = OmegaConf.to_container(OmegaConf.load(f"conf/algo/{algo}.yaml"))
     opts.pop("name")
-    base = make_env(args.task, seed=0, max_steps=10_000)
+    base = make_env(task, seed=0, max_steps=10_000)
     agents = {g: build_agent(algo, base, g, opts) for g in base.group_names}
     env = TransformedEnv(base, Compose(*[p.clone() for a in agents.values() for p in a.primers]))
     policy = TensorDictSequential(*[a.policy for a in agents.values()])
     with torch.no_grad():
-        env.rollout(50, policy, break_when_any_done=False)  # warm-up
-        best = float("inf")
-        for _ in range(3):
-            t0 = time.perf_counter()
-            data = env.rollout(args.steps, policy, break_when_any_done=False)
-            best = min(best, time.perf_counter() - t0)
-    acting = args.steps / best
-    flat = data.reshape(-1)
-    alive = float(sum(flat.get((g, "mask")).sum() for g in base.group_names)) / flat.numel()
-    times = []
-    for agent in agents.values():
-        sample = flat[: args.batch_size].select(*agent.loss.in_keys, strict=False)
-        for _ in range(3):
-            agent.loss(sample)["loss"].backward()
+        data = env.rollout(50, policy, break_when_any_done=False)  # warm-up
+    return {
+        "env": env,
+        "agents": agents,
+        "policy": policy,
+        "data": data,
+        "groups": base.group_names,
+    }
+
+
+def time_acting(p: dict, steps: int) -> float:
+    """Seconds for ``steps`` world steps of env + policies."""
+    with torch.no_grad():
         t0 = time.perf_counter()
-        for _ in range(args.updates):
+        p["data"] = p["env"].rollout(steps, p["policy"], break_when_any_done=False)
+        return time.perf_counter() - t0
+
+
+def time_update(p: dict, batch_size: int, updates: int) -> float:
+    """Seconds for one mini-batch update of every group (mean over ``updates``)."""
+    flat = p["data"].reshape(-1)
+    total = 0.0
+    for agent in p["agents"].values():
+        sample = flat[:batch_size].select(*agent.loss.in_keys, strict=False)
+        agent.loss(sample)["loss"].backward()  # warm-up
+        t0 = time.perf_counter()
+        for _ in range(updates):
             loss = agent.loss(sample)["loss"]
             agent.optimizer.zero_grad()
             loss.backward()
             agent.optimizer.step()
             agent.target_updater.step()
-        times.append((time.perf_counter() - t0) / args.updates)
-    update = sum(times)  # one mini-batch for every group
-    samples = args.batch_size * alive / len(agents)  # agent-samples per group mini-batch
-    out = {
-        "acting_steps_s": acting,
-        "update_s": update,
-        "agent_samples_s": samples / (update / len(agents)),
-    }
-    for length in (500, 100):
-        n_updates = args.replay_ratio * length / args.batch_size
-        out[f"episode_s_L{length}"] = length / acting + n_updates * update
-    return out
+        total += (time.perf_counter() - t0) / updates
+    return total
 
 
 def main() -> None:
@@ -80,9 +82,28 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
     parser.add_argument("--replay-ratio", type=float, default=defaults.replay_ratio)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved timings, best kept")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    res = {algo: bench_algo(algo, args) for algo in ("gamfq", "mfq")}
+    algos = ("gamfq", "mfq")
+    pipes = {a: build(a, args.task) for a in algos}
+    acting = dict.fromkeys(algos, float("inf"))
+    update = dict.fromkeys(algos, float("inf"))
+    for _ in range(args.repeats):  # interleaved, best of N: the machine is noisy
+        for a in algos:
+            acting[a] = min(acting[a], time_acting(pipes[a], args.steps))
+            update[a] = min(update[a], time_update(pipes[a], args.batch_size, args.updates))
+    res = {}
+    for a in algos:
+        flat = pipes[a]["data"].reshape(-1)
+        groups = pipes[a]["groups"]
+        alive = float(sum(flat.get((g, "mask")).sum() for g in groups)) / flat.numel()
+        r = {"acting_steps_s": args.steps / acting[a]}
+        r["agent_samples_s"] = args.batch_size * alive / update[a]
+        for length in (500, 100):
+            n_updates = args.replay_ratio * length / args.batch_size
+            r[f"episode_s_L{length}"] = length / r["acting_steps_s"] + n_updates * update[a]
+        res[a] = r
     print(
         f"task={args.task} batch_size={args.batch_size} replay_ratio={args.replay_ratio} threads={args.threads}"
     )
