@@ -81,7 +81,8 @@ def algo_options(cfg: DictConfig) -> dict[str, Any]:
 def env_options(cfg: DictConfig) -> dict[str, Any]:
     """The env group's options as ``make_env`` keyword arguments."""
     opts = OmegaConf.to_container(cfg.env, resolve=True)
-    opts.setdefault("seed", cfg.seed)
+    if opts.get("seed") is None:  # env.seed: null (the default) follows the run's seed
+        opts["seed"] = int(cfg.seed)
     return opts
 
 
