@@ -35,7 +35,7 @@ class TrainConfig:
             group played by the snapshot does not learn from that batch).
     """
 
-    episodes: int = 300
+    episodes: int = 100
     steps_per_batch: int = 100
     batch_size: int = 32
     replay_ratio: float = 2.0
