@@ -221,3 +221,24 @@ def test_hard_attention_fast_pair_logits_match_naive():
     own = feature.unsqueeze(-2).expand_as(neigh)
     naive = net.mlp(net.norm(torch.cat([own, neigh], dim=-1)))
     torch.testing.assert_close(net.pair_logits(feature, index), naive, atol=1e-5, rtol=1e-4)
+
+
+def test_loss_backward_trains_gat_and_attention():
+    """Regression: LossModule runs forward in deterministic exploration mode, which took the
+    hard attention's argmax branch and left the GAT without gradient."""
+    from gamfq_trl.objectives import MeanFieldDQNLoss
+
+    net = gamfq_net()
+    loss = MeanFieldDQNLoss(net, group=G)
+    td = make_td()
+    nxt = make_td(1)
+    nxt[G, "reward"] = torch.randn(B, N, 1)
+    nxt[G, "terminated"] = torch.zeros(B, N, 1, dtype=torch.bool)
+    td[G, "action"] = torch.randint(A, (B, N))
+    td["next"] = nxt
+    loss(td)["loss"].backward()
+    params = loss.q_network_params
+    for idx in ("2", "3", "4"):  # message encoder, GAT, hard attention
+        grads = [p.grad for p in params["module", idx].values(True, True)]
+        assert all(g is not None for g in grads), idx
+        assert sum(g.abs().sum() for g in grads) > 0, idx

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
+from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
@@ -76,6 +77,7 @@ class MeanFieldActorCriticLoss(LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
+    deterministic_sampling_mode = ExplorationType.RANDOM  # see MeanFieldDQNLoss
     network: TensorDictModuleBase
     network_params: TensorDictParams
     target_network_params: TensorDictParams

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
+from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
@@ -100,6 +101,10 @@ class MeanFieldDQNLoss(LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
+    # LossModule runs forward under set_exploration_type(DETERMINISTIC) by default, which
+    # would take the hard attention's argmax branch and cut the gradient to the GAT: the
+    # loss must sample the straight-through Gumbel gate.
+    deterministic_sampling_mode = ExplorationType.RANDOM
     q_network: TensorDictModuleBase
     q_network_params: TensorDictParams
     target_q_network_params: TensorDictParams
