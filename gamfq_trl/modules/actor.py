@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 
-from gamfq_trl.modules.q_head import _QNet
+from gamfq_trl.modules.q_head import QHead
 
 
-class ActorHead(TensorDictModule):
-    """An MLP over the agent's state features and mean action giving policy logits.
-
-    Reads ``(group, "hidden")`` and ``(group, "mean_action")``; writes ``(group, "logits")``.
+class ActorHead(QHead):
+    """An MLP over the agent's state features and mean action giving policy logits (the
+    :class:`QHead` architecture, writing ``(group, "logits")``).
 
     Example:
         >>> import torch
@@ -34,7 +32,11 @@ class ActorHead(TensorDictModule):
         state_key: NestedKey | None = None,
     ) -> None:
         super().__init__(
-            _QNet(state_dim + n_actions, hidden, n_actions, layers),
-            in_keys=[state_key or (group, "hidden"), (group, "mean_action")],
-            out_keys=[(group, "logits")],
+            state_dim,
+            n_actions,
+            hidden,
+            layers=layers,
+            group=group,
+            state_key=state_key,
+            out_key=(group, "logits"),
         )

@@ -8,12 +8,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
-from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from gamfq_trl.objectives.common import GroupLoss
 
-class MeanFieldActorCriticLoss(LossModule):
+
+class MeanFieldActorCriticLoss(GroupLoss):
     """Actor-critic with a mean-field critic ``Q(s_j, ., a~_j)`` and an actor
     ``pi(. | s_j, a~_j) = softmax(logits / temperature)``.
 
@@ -77,7 +77,6 @@ class MeanFieldActorCriticLoss(LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    deterministic_sampling_mode = ExplorationType.RANDOM  # see MeanFieldDQNLoss
     network: TensorDictModuleBase
     network_params: TensorDictParams
     target_network_params: TensorDictParams
@@ -106,29 +105,12 @@ class MeanFieldActorCriticLoss(LossModule):
         self.reward_scale = reward_scale
         self.loss_function = loss_function
         if group is not None:
-            self.set_keys(
-                **{
-                    f: (group, getattr(self.default_keys, f)[1])
-                    for f in self.default_keys.__dataclass_fields__
-                }
-            )
+            self._set_group_keys(group)
         self.loss_mask_key = None
 
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        keys = [self.tensor_keys.action, self.tensor_keys.mask]
-        keys += [("next", self.tensor_keys.reward), ("next", self.tensor_keys.terminated)]
-        keys += list(self.network.in_keys) + [("next", k) for k in self.network.in_keys]
-        return list(dict.fromkeys(keys))
-
     def _run(self, td: TensorDictBase, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        td = td.copy()
-        with params.to_module(self.network, preserve_module_state=False):
-            self.network(td)
-        return td.get(self.tensor_keys.logits), td.get(self.tensor_keys.action_value)
+        out = self._run_network(td, params)
+        return out.get(self.tensor_keys.logits), out.get(self.tensor_keys.action_value)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:

@@ -8,16 +8,15 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
-from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
 from gamfq_trl.modules.exploration import boltzmann_probs
+from gamfq_trl.objectives.common import GroupLoss
 
 TARGETS = ("boltzmann", "double", "max")
 
 
-class MeanFieldDQNLoss(LossModule):
+class MeanFieldDQNLoss(GroupLoss):
     """TD loss of a mean-field Q network ``Q(s_j, a_j, a~_j)`` over all agents of one group.
 
     The whole ``q_network`` (encoder -> LSTM step from the stored state -> message -> GAT ->
@@ -101,10 +100,7 @@ class MeanFieldDQNLoss(LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    # LossModule runs forward under set_exploration_type(DETERMINISTIC) by default, which
-    # would take the hard attention's argmax branch and cut the gradient to the GAT: the
-    # loss must sample the straight-through Gumbel gate.
-    deterministic_sampling_mode = ExplorationType.RANDOM
+    network_attr = "q_network"
     q_network: TensorDictModuleBase
     q_network_params: TensorDictParams
     target_q_network_params: TensorDictParams
@@ -138,32 +134,11 @@ class MeanFieldDQNLoss(LossModule):
         self.relative_temperature = relative_temperature
         self.reward_scale = reward_scale
         if group is not None:
-            self.set_keys(
-                action_value=(group, "action_value"),
-                action=(group, "action"),
-                reward=(group, "reward"),
-                terminated=(group, "terminated"),
-                mask=(group, "mask"),
-                priority=(group, "td_error"),
-            )
+            self._set_group_keys(group)
         self.loss_mask_key = None  # we mask explicitly with the acting step's alive mask
 
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        keys = [self.tensor_keys.action, self.tensor_keys.mask]
-        keys += [("next", self.tensor_keys.reward), ("next", self.tensor_keys.terminated)]
-        keys += list(self.q_network.in_keys)
-        keys += [("next", k) for k in self.q_network.in_keys]
-        return list(dict.fromkeys(keys))
-
     def _q_values(self, td: TensorDictBase, params: TensorDictBase) -> torch.Tensor:
-        td = td.copy()  # shallow: the network writes its intermediate keys here only
-        with params.to_module(self.q_network, preserve_module_state=False):
-            self.q_network(td)
-        return td.get(self.tensor_keys.action_value)
+        return self._run_network(td, params).get(self.tensor_keys.action_value)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
