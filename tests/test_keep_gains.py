@@ -1,0 +1,80 @@
+"""Training that keeps its gains: evaluation inside training, best.pt, the opponent pool."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+import torch
+from conftest import TINY, compose_config
+from tensordict import TensorDict
+
+from gamfq_trl.evaluation.runs import load_run
+from gamfq_trl.training import read_checkpoint, train
+from gamfq_trl.training.episode_stats import read_episode_log
+from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
+
+SMALL = ["algo.hidden=16", "algo.gat_hidden=16"]
+EVAL = ["train.eval_every=1", "train.eval_rounds=2", "train.eval_num_envs=2"]
+
+
+def test_evaluation_runs_inside_training_and_best_is_kept(tmp_path):
+    cfg = compose_config([*TINY, *SMALL, *EVAL])
+    train(cfg, tmp_path / "run")
+    records = read_episode_log(tmp_path / "run" / "episodes.jsonl")
+    for rec in records:
+        for opp in ("random", "scripted"):
+            low, rate, high = (rec[f"eval/{opp}/{k}"] for k in ("win_low", "win_rate", "win_high"))
+            assert 0.0 <= low <= rate <= high <= 1.0
+            assert -4 <= rec[f"eval/{opp}/margin"] <= 4
+    best = read_checkpoint(tmp_path / "run" / "checkpoints" / "best.pt")
+    scores = [r["eval/score"] for r in records]
+    assert best["counters"]["best_score"] == pytest.approx(max(scores))
+    assert best["counters"]["best_episode"] == 1 + scores.index(max(scores))
+    loaded = load_run(tmp_path / "run", which="best")
+    assert set(loaded.agents) == {"red", "blue"}
+
+
+def test_opponent_pool_plays_snapshots_and_is_checkpointed(tmp_path):
+    pool = ["train.opponent_pool=2", "train.pool_every=1", "train.pool_probability=1.0"]
+    cfg = compose_config([*TINY, *SMALL, *pool, "train.episodes=4"])
+    train(cfg, tmp_path / "run")
+    records = read_episode_log(tmp_path / "run" / "episodes.jsonl")
+    assert records[0]["snapshot_opponent"] == ""  # no snapshot before the first episode ends
+    assert {r["snapshot_opponent"] for r in records[1:]} <= {"red", "blue"}
+    assert any(r["snapshot_opponent"] for r in records)
+    state = read_checkpoint(tmp_path / "run" / "checkpoints" / "final.pt")
+    assert all(1 <= len(s) <= 2 for s in state["pool"].values())
+
+
+def test_switchable_policy_uses_the_snapshot_weights():
+    live = torch.nn.Linear(3, 2)
+    from tensordict.nn import TensorDictModule
+
+    module = TensorDictModule(live, in_keys=["x"], out_keys=["y"])
+    switch = SwitchablePolicy(module)
+    pool = OpponentPool({"red": switch}, size=2, probability=1.0, rng=random.Random(0))
+    pool.snapshot()
+    with torch.no_grad():
+        live.weight.add_(1.0)  # the live policy learns after the snapshot
+    td = TensorDict({"x": torch.ones(1, 3)}, [1])
+    assert pool.next_batch() == "red"
+    snap_out = switch(td.clone())["y"]
+    switch.use_snapshot = False
+    live_out = switch(td.clone())["y"]
+    torch.testing.assert_close(live_out - snap_out, torch.full((1, 2), 3.0))
+
+
+@pytest.mark.parametrize(
+    ("override", "pattern"),
+    [
+        ("train.eval_opponents=[foo]", "eval_opponents has 'foo'"),
+        ("train.pool_probability=2.0", "pool_probability=2.0"),
+        ("train.eval_rounds=1", "eval_rounds=1"),
+        ("train.opponent_pool=-1", "opponent_pool=-1"),
+    ],
+)
+def test_bad_keep_gains_options(tmp_path, override, pattern):
+    cfg = compose_config([*TINY, override])
+    with pytest.raises(ValueError, match=pattern):
+        train(cfg, tmp_path / "run")
