@@ -242,3 +242,31 @@ def test_loss_backward_trains_gat_and_attention():
         grads = [p.grad for p in params["module", idx].values(True, True)]
         assert all(g is not None for g in grads), idx
         assert sum(g.abs().sum() for g in grads) > 0, idx
+
+
+def test_gat_matches_equations_13_14():
+    """The scheduler against a direct transcription of Eq. 13-14, one agent at a time."""
+    import torch.nn.functional as F
+
+    gat = GATScheduler(8, 8, heads=2, group=G)
+    net = gat.module
+    msg = torch.randn(1, 4, 8)
+    index = torch.tensor([[[1, 2, 3], [0, 2, 0], [0, 1, 3], [2, 2, 2]]])
+    mask = torch.tensor(
+        [[[True, True, False], [True, True, False], [True, False, True], [True, False, False]]]
+    )
+    td = TensorDict({G: {"message": msg, "neighbor_index": index, "neighbor_mask": mask}}, [1])
+    out = gat(td)[G, "node_feature"][0]
+    wm = net.proj(msg[0]).reshape(4, 2, 4)  # W_S m, per head
+    for j in range(4):
+        slots = [j] + [int(index[0, j, k]) for k in range(3) if mask[0, j, k]]
+        for h in range(2):
+            e = torch.stack(
+                [
+                    F.leaky_relu(net.att_self[h] @ wm[j, h] + net.att_other[h] @ wm[i, h], 0.2)
+                    for i in slots
+                ]
+            )
+            alpha = torch.softmax(e, 0)
+            expected = F.elu(sum(a * wm[i, h] for a, i in zip(alpha, slots)))
+            torch.testing.assert_close(out[j, h * 4 : (h + 1) * 4], expected)

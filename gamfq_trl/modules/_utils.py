@@ -17,10 +17,13 @@ def gather_neighbors(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """
     batch = index.shape[:-2]
     n, k = index.shape[-2:]
-    flat_values = values.reshape(-1, values.shape[-2], values.shape[-1])
-    flat_index = index.reshape(-1, n * k, 1).expand(-1, -1, values.shape[-1])
-    out = torch.gather(flat_values, 1, flat_index)
-    return out.reshape(*batch, n, k, values.shape[-1])
+    pool, dim = values.shape[-2:]
+    flat = values.reshape(-1, dim)
+    worlds = flat.shape[0] // pool
+    # index_select on the flattened pool is faster than torch.gather with an expanded index
+    offsets = torch.arange(worlds, device=index.device).mul_(pool).view(worlds, 1, 1)
+    flat_index = (index.reshape(worlds, n, k) + offsets).reshape(-1)
+    return flat.index_select(0, flat_index).reshape(*batch, n, k, dim)
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> torch.nn.Sequential:

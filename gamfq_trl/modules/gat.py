@@ -31,17 +31,23 @@ class _GATLayer(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         wm = self.proj(message)  # [*B, n, H]
         lead = wm.shape[:-1]
+        hidden = wm.shape[-1]
         wm_heads = wm.reshape(*lead, self.heads, self.head_dim)  # [*B, n, h, d]
-        neigh = gather_neighbors(wm, index).reshape(*index.shape, self.heads, self.head_dim)
+        # a_S^T [W m_j || W m_k] = a_self . W m_j + a_other . W m_k: both halves are per-agent
+        # scalars, so only W m and a_other . W m are gathered for the neighbour slots
+        s_self = (wm_heads * self.att_self).sum(-1)  # [*B, n, h]
+        s_other = (wm_heads * self.att_other).sum(-1)
+        gathered = gather_neighbors(torch.cat([wm, s_other], dim=-1), index)
+        neigh = gathered[..., :hidden].reshape(*index.shape, self.heads, self.head_dim)
         # slot 0 is the agent itself (N_j U {j}, Eq. 13), then its K neighbour slots
-        nodes = torch.cat([wm_heads.unsqueeze(-3), neigh], dim=-3)  # [*B, n, K+1, h, d]
+        other = torch.cat([s_other.unsqueeze(-2), gathered[..., hidden:]], dim=-2)
+        scores = F.leaky_relu(s_self.unsqueeze(-2) + other, self.negative_slope)
         valid = torch.cat([torch.ones_like(mask[..., :1]), mask], dim=-1)  # [*B, n, K+1]
-        score_self = (wm_heads * self.att_self).sum(-1, keepdim=True)  # [*B, n, h, 1]
-        score_other = (nodes * self.att_other).sum(-1)  # [*B, n, K+1, h]
-        scores = F.leaky_relu(score_self.transpose(-1, -2) + score_other, self.negative_slope)
         scores = scores.masked_fill(~valid.unsqueeze(-1), float("-inf"))
-        alpha = torch.softmax(scores, dim=-2)  # over the K+1 slots
-        out = F.elu((alpha.unsqueeze(-1) * nodes).sum(-3))  # Eq. 14, [*B, n, h, d]
+        alpha = torch.softmax(scores, dim=-2)  # over the K+1 slots, [*B, n, K+1, h]
+        weighted = alpha[..., :1, :].transpose(-1, -2) * wm_heads  # [*B, n, h, d]
+        weighted = weighted + (alpha[..., 1:, :].unsqueeze(-1) * neigh).sum(-3)
+        out = F.elu(weighted)  # Eq. 14
         return out.reshape(*lead, -1), alpha.mean(-1)
 
 
