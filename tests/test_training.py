@@ -233,3 +233,11 @@ def test_multirun_sweep_runs_every_job(tmp_path):
 @pytest.mark.slow
 def test_multirun_sweep_joblib_launcher(tmp_path):
     _sweep(tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+
+
+def test_view_grid_encoder_trains_and_needs_the_env_view(tmp_path):
+    run_dir, records = run(tmp_path, "env.view_grid=true", "algo.view_grid=true", name="vg")
+    assert (run_dir / "checkpoints" / "final.pt").is_file() and len(records) == 2
+    cfg = compose_config([*TINY, "algo.view_grid=true"])
+    with pytest.raises(ValueError, match="env.view_grid=true"):
+        train(cfg, tmp_path / "bad")

@@ -2,6 +2,7 @@
 name: mfq
 hidden: 64
 recurrent: true
+view_grid: false        # also encode the view grid with a small conv net (needs env.view_grid=true)
 lr: 1.0e-4
 gamma: 0.95
 tau: 0.005

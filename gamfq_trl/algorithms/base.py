@@ -104,9 +104,10 @@ def build_trunk(
     """Encoder (+ LSTM): returns the modules, the state key the heads read, and primers."""
     view_shape = None
     if cfg.view_grid:
-        view_shape = env.view_shape[group] if hasattr(env, "view_shape") else None
-        if view_shape is None:
-            raise ValueError("algo.view_grid=true needs the env built with view_grid=true")
+        view_spec = env.observation_spec.get((group, "view"), None)
+        if view_spec is None:
+            raise ValueError("algo.view_grid=true needs the env built with env.view_grid=true")
+        view_shape = tuple(view_spec.shape[-3:])  # C, H, W
     modules: list[TensorDictModuleBase] = [
         ObservationEncoder(env.obs_dim[group], cfg.hidden, group=group, view_shape=view_shape)
     ]
