@@ -1,7 +1,8 @@
 """Benchmark env steps/s: raw PettingZoo loop vs torchrl PettingZooWrapper vs our make_env.
 
-All three step the same task with the same pre-drawn random actions; each is warmed up and
-timed best-of-``--repeats``. Our env is driven like torchrl's collector does
+All three step the same task with the same pre-drawn random actions; each is warmed up, then
+the repeats of all of them are interleaved (raw, wrapper, ours, raw, ...) and each keeps its
+best, so a burst of load on a shared machine does not skew one side of a ratio. Our env is driven like torchrl's collector does
 (``step_and_maybe_reset``); with ``num_envs`` worlds a call counts ``num_envs`` world steps.
 
     python scripts/bench_env.py                      # battle 25 v 25 map 28, + 81 v 81, + num_envs=8
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -22,17 +24,24 @@ from gamfq_trl.envs import make_env, make_pettingzoo_env
 warnings.filterwarnings("ignore")
 
 
-def _best(fn, steps: int, warmup: int, repeats: int) -> float:
-    fn(warmup)
-    best = float("inf")
+Runner = Callable[[int], None]
+
+
+def interleaved(benches: dict[str, tuple[Runner, int, int, int]], repeats: int) -> dict:
+    """Steps/s of each ``name: (run, steps, warmup, world_steps_per_step)``, best of
+    ``repeats`` rounds that each time every runner once, in turn."""
+    best = dict.fromkeys(benches, float("inf"))
+    for run, _, warmup, _ in benches.values():
+        run(warmup)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(steps)
-        best = min(best, time.perf_counter() - t0)
-    return steps / best
+        for name, (run, steps, _, _) in benches.items():
+            t0 = time.perf_counter()
+            run(steps)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: benches[name][1] * benches[name][3] / best[name] for name in benches}
 
 
-def bench_raw(task: str, acts: np.ndarray, overrides: dict, **kw) -> float:
+def bench_raw(task: str, acts: np.ndarray, overrides: dict) -> Runner:
     """Plain PettingZoo parallel loop over our ParallelEnv (dict per agent)."""
     env = make_pettingzoo_env(task, seed=0, **overrides)
     env.reset(seed=0)
@@ -47,7 +56,7 @@ def bench_raw(task: str, acts: np.ndarray, overrides: dict, **kw) -> float:
             if not env.agents:
                 env.reset()
 
-    return _best(run, **kw)
+    return run
 
 
 def _torch_actions(acts: np.ndarray, groups: dict[str, int], num_envs: int | None):
@@ -79,7 +88,7 @@ def _td_loop(env, actions):
     return run
 
 
-def bench_wrapper(task: str, acts: np.ndarray, overrides: dict, **kw) -> float:
+def bench_wrapper(task: str, acts: np.ndarray, overrides: dict) -> Runner:
     """torchrl PettingZooWrapper(use_mask=True, done_on_any=False) over our ParallelEnv."""
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
@@ -87,14 +96,13 @@ def bench_wrapper(task: str, acts: np.ndarray, overrides: dict, **kw) -> float:
         make_pettingzoo_env(task, seed=0, **overrides), use_mask=True, done_on_any=False
     )
     groups = {g: len(a) for g, a in env.group_map.items()}
-    return _best(_td_loop(env, _torch_actions(acts, groups, None)), **kw)
+    return _td_loop(env, _torch_actions(acts, groups, None))
 
 
-def bench_ours(task: str, acts: np.ndarray, overrides: dict, num_envs: int = 1, **kw) -> float:
-    """Our batched env; returns world steps/s."""
+def bench_ours(task: str, acts: np.ndarray, overrides: dict, num_envs: int = 1) -> Runner:
+    """Our batched env (one call steps ``num_envs`` worlds)."""
     env = make_env(task, seed=0, num_envs=num_envs, **overrides)
-    actions = _torch_actions(acts, env.n_agents, num_envs)
-    return num_envs * _best(_td_loop(env, actions), **kw)
+    return _td_loop(env, _torch_actions(acts, env.n_agents, num_envs))
 
 
 def main() -> None:
@@ -114,20 +122,18 @@ def main() -> None:
         n = sum(env.n_agents.values())
         return np.random.default_rng(0).integers(0, 21, size=(2000, n))
 
-    kw = dict(steps=args.steps, warmup=args.warmup, repeats=args.repeats)
-    base: dict = {}
-    acts = acts_for(base)
-    raw = bench_raw(args.task, acts, base, **kw)
-    wrap = bench_wrapper(
-        args.task,
-        acts,
-        base,
-        steps=args.wrapper_steps,
-        warmup=min(args.warmup, 30),
-        repeats=args.repeats,
+    S, W = args.steps, args.warmup
+    acts = acts_for({})
+    r = interleaved(
+        {
+            "raw": (bench_raw(args.task, acts, {}), S, W, 1),
+            "wrapper": (bench_wrapper(args.task, acts, {}), args.wrapper_steps, min(W, 30), 1),
+            "ours": (bench_ours(args.task, acts, {}), S, W, 1),
+        },
+        args.repeats,
     )
-    ours = bench_ours(args.task, acts, base, **kw)
-    print(f"{args.task} default sizes ({'x'.join(map(str, [acts.shape[1]]))} agents):")
+    raw, wrap, ours = r["raw"], r["wrapper"], r["ours"]
+    print(f"{args.task} default sizes ({acts.shape[1]} agents):")
     print(f"  raw PettingZoo loop      {raw:9.0f} steps/s")
     print(f"  torchrl PettingZooWrapper{wrap:9.0f} steps/s")
     print(f"  ours (make_env)          {ours:9.0f} steps/s")
@@ -136,14 +142,23 @@ def main() -> None:
         return
     big = dict(map_size=45, n_red=81, n_blue=81)
     acts_big = acts_for(big)
-    kw_big = dict(steps=max(args.steps // 2, 1), warmup=args.warmup // 2, repeats=args.repeats)
-    raw_b = bench_raw(args.task, acts_big, big, **kw_big)
-    ours_b = bench_ours(args.task, acts_big, big, **kw_big)
+    r = interleaved(
+        {
+            "raw": (bench_raw(args.task, acts_big, big), S // 2, W // 2, 1),
+            "ours": (bench_ours(args.task, acts_big, big), S // 2, W // 2, 1),
+            "ours1": (bench_ours(args.task, acts, {}), S, W, 1),
+            "ours8": (bench_ours(args.task, acts, {}, num_envs=8), S // 8, W // 8, 8),
+        },
+        args.repeats,
+    )
     print("battle 81 v 81, map 45:")
-    print(f"  raw {raw_b:.0f} steps/s, ours {ours_b:.0f} steps/s, ours/raw = {ours_b / raw_b:.2f}")
-    kw8 = dict(steps=max(args.steps // 8, 1), warmup=args.warmup // 8, repeats=args.repeats)
-    ours8 = bench_ours(args.task, acts, base, num_envs=8, **kw8)
-    print(f"battle 25 v 25, num_envs=8: ours {ours8:.0f} world-steps/s ({ours8 / ours:.2f}x 1 env)")
+    print(
+        f"  raw {r['raw']:.0f} steps/s, ours {r['ours']:.0f} steps/s, ours/raw = {r['ours'] / r['raw']:.2f}"
+    )
+    print(
+        f"battle 25 v 25, num_envs=8: ours {r['ours8']:.0f} world-steps/s "
+        f"({r['ours8'] / r['ours1']:.2f}x 1 env, {r['ours1']:.0f})"
+    )
 
 
 if __name__ == "__main__":

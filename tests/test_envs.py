@@ -450,3 +450,116 @@ def test_step_and_maybe_reset_matches_envbase():
             assert set(x.keys(True, True)) == set(y.keys(True, True))
             assert all((x[k] == y[k]).all() for k in y.keys(True, True))
     assert resets >= 3
+
+
+# ---------------------------------------------------------------- compiled features vs numpy spec
+def _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id):
+    """fill_group over each group of a synthetic state, concatenated along the agent dim."""
+    from gamfq_trl.envs.features import fill_group
+
+    pos, alive, hp, prev, last_rew, team = state
+    B, N = prev.shape
+    out = {}
+    lo = 0
+    for gid, (n, R) in enumerate(zip(groups, radius)):
+        hi = lo + n
+        nb = (lo, hi) if neighborhood == "team" else (0, N)
+        arrays = {
+            "observation": np.empty((B, n, 4 + a_max + 7 * k), np.float32),
+            "prev_action": np.empty((B, n, a_max), np.float32),
+            "neighbor_index": np.empty((B, n, k), np.int64),
+            "neighbor_mask": np.empty((B, n, k), bool),
+            "mask": np.empty((B, n), bool),
+            "position": np.empty((B, n, 2), np.int64),
+        }
+        rest = [np.empty((B, n, 1), np.float32)] + [np.empty((B, n, 1), bool) for _ in range(3)]
+        r = np.float32(R)
+        fill_group(
+            pos, alive, hp, prev, last_rew, team, lo, hi, gid, food_id, r, np.float32(1) / r,
+            *nb, a_max, np.float32(1 / 9), np.float32(1 / 200), False,
+            np.zeros((1, 1), np.float32), np.zeros((1, 1), bool), np.zeros(1, bool),
+            np.zeros(1, bool), *arrays.values(), *rest,
+        )  # fmt: skip
+        assert not rest[1].any() and not rest[3].any()  # reset output: nothing done
+        for key, v in arrays.items():
+            out.setdefault(key, []).append(v)
+        lo = hi
+    return {key: np.concatenate(v, 1) for key, v in out.items()}
+
+
+@pytest.mark.parametrize("neighborhood", ["team", "all"])
+@pytest.mark.parametrize("k", [3, 20])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fill_group_matches_numpy_reference(neighborhood, k, seed):
+    """The compiled kernel equals the plain-numpy specification on random crowded states
+    (dead agents and eaten food, distance ties, K below and above the number of entities)."""
+    from gamfq_trl.envs.features import reference_features
+
+    rng = np.random.default_rng(seed)
+    B, groups, n_food, a_max = 3, (5, 7), 4, 6
+    N, M = sum(groups), sum(groups) + n_food
+    radius = (4, 6)
+    alive = rng.random((B, M)) < 0.75
+    pos = np.where(alive[..., None], rng.integers(0, 10, (B, M, 2)), -1).astype(np.int64)
+    hp = np.where(alive, rng.random((B, M)), 0.0).astype(np.float32)
+    prev = np.where(alive[:, :N], rng.integers(0, a_max, (B, N)), -1).astype(np.int64)
+    last_rew = rng.normal(size=(B, N)).astype(np.float32)
+    team = np.repeat(np.arange(3), [*groups, n_food]).astype(np.int64)
+    state = (pos, alive, hp, prev, last_rew, team)
+    got = _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id=2)
+    row_R = np.repeat(np.array(radius, np.float32), groups)
+    if neighborhood == "team":
+        nb_lo, nb_hi = np.repeat([0, 5], groups), np.repeat([5, N], groups)
+    else:
+        nb_lo, nb_hi = np.zeros(N, np.int64), np.full(N, N)
+    want = reference_features(
+        pos, alive, hp, prev, last_rew, team, 2, N, row_R, nb_lo, nb_hi, k, a_max,
+        np.float32(1 / 9), np.float32(1 / 200),
+    )  # fmt: skip
+    assert got["neighbor_mask"].any() and (~got["neighbor_mask"]).any()
+    assert got["observation"][..., 4 + a_max :: 7].any()  # some observation slots are filled
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+
+
+@pytest.mark.parametrize(
+    "task, opts",
+    [
+        ("battle_gathering", {}),
+        ("predator_prey", dict(map_size=16, n_predator=12, n_prey=6)),
+        ("battle", dict(neighborhood="all", radius=4)),
+    ],
+)
+def test_env_output_matches_numpy_reference(task, opts):
+    """Wiring check: every step's output of the env equals the numpy specification applied
+    to the env's own state (deaths included on the small predator-prey map)."""
+    from gamfq_trl.envs.features import reference_features
+
+    env = make_env(task, num_envs=2, seed=5, max_steps=40, **opts)
+    td = env.reset()
+    N = sum(env.n_agents.values())
+    sizes = [env.n_agents[g] for g in env.group_names]
+    starts = np.cumsum([0, *sizes[:-1]])
+    if env.task.neighborhood == "team":
+        nb_lo, nb_hi = np.repeat(starts, sizes), np.repeat(starts + sizes, sizes)
+    else:
+        nb_lo, nb_hi = np.zeros(N, np.int64), np.full(N, N)
+    row_R = np.repeat(np.array([env.radius[g] for g in env.group_names], np.float32), sizes)
+    deaths = 0
+    for a in _random_actions(env, 30, seed=2):
+        for g, v in a.items():
+            td[g, "action"] = v
+        td = env.step(td)
+        s = env.state_arrays()
+        want = reference_features(
+            s["position"], s["alive"], s["hp"], env._prev, env._last_rew, env._team, len(sizes),
+            N, row_R, nb_lo, nb_hi, env._K, env._A, np.float32(1 / (env.task.map_size - 1)),
+            np.float32(1 / env.task.reward_scale),
+        )  # fmt: skip
+        for key, v in want.items():
+            got = torch.cat([td["next", g, key] for g in env.group_names], 1).numpy()
+            np.testing.assert_array_equal(got, v, err_msg=key)
+        deaths += int(td["next", env.group_names[-1], "terminated"].sum())
+        td = _mdp(env, td)
+    if task == "predator_prey":
+        assert deaths > 0

@@ -22,6 +22,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .features import absorb_group, advance, fill_group
 from .render import render_world
 from .tasks import TaskConfig, make_task
 
@@ -31,10 +32,8 @@ __all__ = ["MAgentBatchedEnv", "make_env", "OWN_FEATURES", "SLOT_FEATURES"]
 OWN_FEATURES = ("hp", "x", "y")
 #: names of the columns of each of the K neighbour slots that follow
 SLOT_FEATURES = ("present", "teammate", "enemy", "food", "hp", "dx", "dy")
-_BIG = np.int64(1 << 30)
 _ROOT_SKIP = frozenset({"next", "done", "terminated", "truncated", "_reset"})
 _GROUP_SKIP = frozenset({"done", "terminated", "truncated", "_reset", "reward"})
-_FAR_ROW, _FAR_COL = np.int64(1 << 26), np.int64(-(1 << 26))  # positions of dead entities
 _FLOAT_P, _INT_P, _BOOL_P = (
     ctypes.POINTER(ctypes.c_float),
     ctypes.POINTER(ctypes.c_int32),
@@ -269,11 +268,8 @@ class MAgentBatchedEnv(EnvBase):
         for b in todo:
             self._reset_world(int(b))
         false = torch.zeros((self.num_envs, 1), dtype=torch.bool)
-        out = self._build(None)
+        out = self._build(None)  # per-agent done flags all False
         out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
-        for g in self.group_names:
-            z = torch.zeros((self.num_envs, self.n_agents[g], 1), dtype=torch.bool)
-            out[g].update({"done": z, "terminated": z.clone(), "truncated": z.clone()})
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -302,44 +298,26 @@ class MAgentBatchedEnv(EnvBase):
                 h = io.handle
                 if i < G:
                     lib.env_get_reward(game, h, io.rew_p)
-                    rew[b, cols] = io.rew[:n]
                     lib.env_get_info(game, h, b"pos", io.pos_p)
-                    pos[b, cols] = io.pos[:n]
                 # (food, the group after the agents, has speed 0: its positions never change)
                 lib.env_get_info(game, h, b"alive", io.alive_p)
                 lib.env_get_observation(game, h, io.obs_p)
-                alive = io.alive[:n]
-                hp[b, cols] = io.hp[:n]
-                alive_all[b, cols] = alive
                 if view_grid and i < G:
-                    self._store_view(b, i, cols, io.view[:n], alive)
-                # clear_dead keeps the survivors in order (verified on magent2 0.3.4), so the slots
-                # of the engine's next agent list are the surviving slots
-                cols_b[i] = cols[alive]
+                    self._store_view(b, i, cols, io.view[:n], io.alive[:n])
+                # clear_dead keeps the survivors in order (verified on magent2 0.3.4), so the
+                # slots of the engine's next agent list are the surviving slots
+                k = absorb_group(
+                    b, cols, n, io.rew, io.pos, io.alive, io.hp, i < G, rew, pos, alive_all, hp
+                )
+                cols_b[i] = cols[:k]
             lib.gridworld_clear_dead(game)
-        alive = self._alive[:, :N]
-        self._pos[~self._alive] = -1
-        self._hp[~self._alive] = 0.0
-        self._t += 1
-        self._prev = np.where(alive, act, -1)
-        self._last_rew = rew * alive
-        # a group wiped out terminates its world
-        wiped = np.zeros(B, dtype=bool)
-        for i in range(self._G):
-            wiped |= ~alive[:, self._off[i] : self._off[i + 1]].any(1)
-        trunc = (self._t >= self.task.max_steps) & ~wiped
-        died = was_alive & ~alive
-        a_term = died | wiped[:, None]
-        a_trunc = alive & trunc[:, None]
-        a_done = a_term | a_trunc | ~alive
-        out = self._build(
-            {
-                "reward": rew,
-                "terminated": a_term,
-                "truncated": a_trunc,
-                "done": a_done,
-            }
-        )
+        wiped = np.empty(B, dtype=bool)
+        trunc = np.empty(B, dtype=bool)
+        advance(
+            act, rew, alive_all, pos, hp, self._prev, self._last_rew, self._t,
+            self.task.max_steps, self._off, wiped, trunc,
+        )  # fmt: skip
+        out = self._build((rew, was_alive, wiped, trunc))
         term_t = torch.from_numpy(wiped).unsqueeze(-1)
         trunc_t = torch.from_numpy(trunc).unsqueeze(-1)
         out._set_str("terminated", term_t, validated=True, inplace=False)
@@ -349,113 +327,61 @@ class MAgentBatchedEnv(EnvBase):
 
     # ------------------------------------------------------------------ features
     def _precompute(self) -> None:
-        """Constant index arrays used by ``_build`` (computed once)."""
-        B, N, M, K, G = self.num_envs, self._N, self._M, self._K, self._G
-        row_group = self._team[:N]
-        self._row_group = row_group[:, None]
-        self._row_R = np.array([self.radius[g] for g in self.group_names], dtype=np.float32)[
-            row_group
-        ][:, None]
-        self._inv_R = (1.0 / self._row_R).astype(np.float32)
-        self._diag_big = np.zeros((N, M), dtype=np.int64)
-        self._diag_big[np.arange(N), np.arange(N)] = _BIG
-        same = row_group[:, None] == row_group[None, :]
-        self._other_big = np.where(same, 0, _BIG).astype(np.int64)
-        self._Mp, self._Np = max(M, K), max(N, K)
-        self._colM = np.arange(self._Mp, dtype=np.int64)
-        self._colN = np.arange(self._Np, dtype=np.int64)
-        self._boff = (np.arange(B, dtype=np.int64) * M)[:, None, None]
-        row_off = self._off[row_group]
-        self._nbase = (row_off if self.task.neighborhood == "team" else np.zeros(N, np.int64))[
-            :, None
-        ]
-        self._own = (np.arange(N) - self._nbase[:, 0])[:, None]
-        self._slices = [(int(self._off[i]), int(self._off[i + 1])) for i in range(G)]
+        """Per-group constants of ``fill_group`` (recomputed when a radius changes)."""
+        team_nbhd = self.task.neighborhood == "team"
+        self._group_args = []
+        for i, g in enumerate(self.group_names):
+            lo, hi = int(self._off[i]), int(self._off[i + 1])
+            R = np.float32(self.radius[g])
+            self._group_args.append(
+                (
+                    lo, hi, i, self._G, R, np.float32(1.0) / R,
+                    lo if team_nbhd else 0, hi if team_nbhd else self._N,
+                )
+            )  # fmt: skip
         self._inv_map = np.float32(1.0 / (self.task.map_size - 1))
         self._inv_rscale = np.float32(1.0 / self.task.reward_scale)
-        A = self._A
-        self._eye_all = np.vstack([np.eye(A, dtype=np.float32), np.zeros((1, A), np.float32)])
+        self._no_step = (
+            np.zeros((1, 1), np.float32),
+            np.zeros((1, 1), bool),
+            np.zeros(1, bool),
+            np.zeros(1, bool),
+        )
 
-    def _build(self, extra: dict[str, np.ndarray] | None) -> TensorDict:
-        """Observation tensordict of the current state; ``extra`` holds [B, N] step outputs.
-
-        Everything is computed for all worlds and all groups at once: one [B, N, M]
-        Manhattan distance matrix (agents x all entities incl. food), then the K smallest
-        of ``distance * M + column`` per row, which sorts by distance with ties broken by
-        column and yields index (``% M``) and distance (``// M``) without a gather.
-        """
-        B, N, M, K, A = self.num_envs, self._N, self._M, self._K, self._A
-        pos, alive = self._pos, self._alive
-        x, y = pos[..., 0], pos[..., 1]
-        # dead entities sit far away (rows and columns at different far points), so every
-        # pair involving one is out of range; the diagonal (self) gets _BIG added
-        xr = np.where(alive[:, :N], x[:, :N], _FAR_ROW)[..., None]
-        yr = np.where(alive[:, :N], y[:, :N], _FAR_ROW)[..., None]
-        xc = np.where(alive, x, _FAR_COL)[:, None]
-        yc = np.where(alive, y, _FAR_COL)[:, None]
-        d = np.abs(xr - xc)
-        d += np.abs(yr - yc)
-        d += self._diag_big
-        # K nearest entities of any team for the observation slots
-        ks = _smallest(_pad_big(d, self._Mp), self._Mp, self._colM, K)
-        idx = ks % self._Mp
-        valid = (ks // self._Mp) < self._row_R
-        if self._Mp > M:
-            idx = np.minimum(idx, M - 1)
-        team = self._team[idx]
-        food = valid & (team == self._G)
-        mate = valid & (team == self._row_group)
-        flat = idx + self._boff
-        xa, ya = x[:, :N, None], y[:, :N, None]
-        own_alive = alive[:, :N].copy()
-        prev_oh = self._eye_all[self._prev]  # zeros for dead agents (prev = -1)
-        obs = np.empty((B, N, self._D), dtype=np.float32)
-        obs[..., 0] = self._hp[:, :N]
-        obs[..., 1] = x[:, :N] * self._inv_map
-        obs[..., 2] = y[:, :N] * self._inv_map
-        obs[..., 3 : 3 + A] = prev_oh
-        obs[..., 3 + A] = self._last_rew * self._inv_rscale
-        slots = obs[..., 4 + A :].reshape(B, N, K, 7)
-        slots[..., 0] = valid
-        slots[..., 1] = mate
-        slots[..., 2] = valid & ~(mate | food)
-        slots[..., 3] = food
-        slots[..., 4] = self._hp.reshape(-1)[flat] * valid
-        inv_r = self._inv_R * valid
-        slots[..., 5] = (x.reshape(-1)[flat] - xa) * inv_r
-        slots[..., 6] = (y.reshape(-1)[flat] - ya) * inv_r
-        obs *= own_alive[..., None]
-        # mean-action / message-passing neighbours: teammates (or all agents) within R
-        dn = d[:, :, :N]
-        if self.task.neighborhood == "team":
-            dn = dn + self._other_big
-        kn = _smallest(_pad_big(dn, self._Np), self._Np, self._colN, K)
-        nmask = (kn // self._Np) < self._row_R
-        nidx = np.where(nmask, kn % self._Np - self._nbase, self._own)
-
-        # every array below is freshly allocated, so the leaves are views of them (contiguous
-        # without a copy when B == 1); the leaves of one group never alias each other
-        arrays = {
-            "observation": obs,
-            "mask": own_alive,
-            "prev_action": prev_oh,
-            "neighbor_index": nidx,
-            "neighbor_mask": nmask,
-            "position": pos[:, :N].copy(),
-        }
-        if extra is not None:
-            arrays.update({k: v[..., None] for k, v in extra.items()})
+    def _build(self, step: tuple[np.ndarray, ...] | None) -> TensorDict:
+        """Output tensordict of the current state: per group the observation leaves (see
+        ``gamfq_trl.envs.features``) and its done flags; after a step (``step`` = reward,
+        alive before the step, wiped and truncated worlds) also the rewards."""
+        B, K, A = self.num_envs, self._K, self._A
+        is_step = step is not None
+        rew, was_alive, wiped, trunc = step if is_step else self._no_step
         dev, new = self.device, TensorDict._new_unsafe
         groups = {}
-        for g, (lo, hi) in zip(self.group_names, self._slices):
-            leaves = {
-                k: torch.from_numpy(np.ascontiguousarray(v[:, lo:hi])) for k, v in arrays.items()
+        for g, args in zip(self.group_names, self._group_args):
+            n = self.n_agents[g]
+            arrays = {
+                "observation": np.empty((B, n, self._D), np.float32),
+                "prev_action": np.empty((B, n, self.n_actions[g]), np.float32),
+                "neighbor_index": np.empty((B, n, K), np.int64),
+                "neighbor_mask": np.empty((B, n, K), bool),
+                "mask": np.empty((B, n), bool),
+                "position": np.empty((B, n, 2), np.int64),
+                "reward": np.empty((B, n, 1), np.float32) if is_step else self._no_step[0][None],
+                "terminated": np.empty((B, n, 1), bool),
+                "truncated": np.empty((B, n, 1), bool),
+                "done": np.empty((B, n, 1), bool),
             }
-            if self.n_actions[g] < A:
-                leaves["prev_action"] = leaves["prev_action"][..., : self.n_actions[g]].clone()
+            fill_group(
+                self._pos, self._alive, self._hp, self._prev, self._last_rew, self._team,
+                *args, A, self._inv_map, self._inv_rscale,
+                is_step, rew, was_alive, wiped, trunc, *arrays.values(),
+            )  # fmt: skip
+            if not is_step:
+                del arrays["reward"]
+            leaves = {k: torch.from_numpy(v) for k, v in arrays.items()}
             if self.task.view_grid:
                 leaves["view"] = torch.from_numpy(self._views[g].copy())
-            groups[g] = new(leaves, batch_size=(B, hi - lo), device=dev)
+            groups[g] = new(leaves, batch_size=(B, n), device=dev)
         return new(groups, batch_size=self.batch_size, device=dev)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
@@ -523,22 +449,6 @@ class MAgentBatchedEnv(EnvBase):
             "hp": self._hp.copy(),
             "t": self._t.copy(),
         }
-
-
-def _pad_big(d: np.ndarray, width: int) -> np.ndarray:
-    """Pad the last axis with ``_BIG`` (never within R) up to ``width`` columns."""
-    if d.shape[-1] >= width:
-        return d
-    pad = np.full((*d.shape[:-1], width - d.shape[-1]), _BIG, dtype=d.dtype)
-    return np.concatenate([d, pad], -1)
-
-
-def _smallest(d: np.ndarray, m: int, cols: np.ndarray, k: int) -> np.ndarray:
-    """The ``k`` smallest keys ``d * m + column`` of each row, ascending."""
-    key = d * m + cols
-    if k < m and m > 128:  # below that a full sort beats partition + sort
-        key = np.partition(key, k - 1, axis=-1)[..., :k]
-    return np.sort(key, axis=-1)[..., :k]
 
 
 def make_env(
