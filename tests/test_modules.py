@@ -223,6 +223,36 @@ def test_hard_attention_fast_pair_logits_match_naive():
     torch.testing.assert_close(net.pair_logits(feature, index), naive, atol=1e-5, rtol=1e-4)
 
 
+def test_hard_attention_masked_slots_and_binary_gumbel():
+    """Only real slots are computed (same logits as the dense path, zero elsewhere); the
+    sampled gate is a two-class straight-through Gumbel-softmax: P(keep) = sigmoid(logit
+    difference), and the gradient is the soft sample's."""
+    att = HardAttention(8, 16, tau=0.5, group=G)
+    net = att.module
+    feature = torch.randn(2, 6, 8, requires_grad=True)
+    index = torch.randint(6, (2, 6, 4))
+    mask = torch.rand(2, 6, 4) < 0.5
+    dense = net.pair_logits(feature, index)
+    with set_interaction_type("deterministic"):
+        gate, diff = net(feature, index, mask)
+    want = dense[..., 1] - dense[..., 0]
+    torch.testing.assert_close(diff[mask], want[mask], atol=1e-5, rtol=1e-4)
+    assert (diff[~mask] == 0).all() and (gate[~mask] == 0).all()
+    assert torch.equal(gate[mask], (want[mask] > 0).float())
+    # sampling frequency of keep against sigmoid(diff), 4000 draws per slot
+    torch.manual_seed(0)
+    with set_interaction_type("random"), torch.no_grad():
+        draws = torch.stack([net(feature, index, mask)[0] for _ in range(4000)])
+    freq = draws.mean(0)[mask]
+    assert (freq - torch.sigmoid(want[mask].detach())).abs().max() < 0.03
+    assert set(draws.unique().tolist()) <= {0.0, 1.0}
+    # straight-through gradient: d gate / d diff = sigmoid'((diff + noise) / tau) / tau > 0
+    with set_interaction_type("random"):
+        gate, diff = net(feature, index, mask)
+    (gate.sum()).backward()
+    assert feature.grad is not None and feature.grad.abs().sum() > 0
+
+
 def test_loss_backward_trains_gat_and_attention():
     """Regression: LossModule runs forward in deterministic exploration mode, which took the
     hard attention's argmax branch and left the GAT without gradient."""

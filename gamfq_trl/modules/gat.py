@@ -37,16 +37,23 @@ class _GATLayer(nn.Module):
         # scalars, so only W m and a_other . W m are gathered for the neighbour slots
         s_self = (wm_heads * self.att_self).sum(-1)  # [*B, n, h]
         s_other = (wm_heads * self.att_other).sum(-1)
-        gathered = gather_neighbors(torch.cat([wm, s_other], dim=-1), index)
-        neigh = gathered[..., :hidden].reshape(*index.shape, self.heads, self.head_dim)
-        # slot 0 is the agent itself (N_j U {j}, Eq. 13), then its K neighbour slots
-        other = torch.cat([s_other.unsqueeze(-2), gathered[..., hidden:]], dim=-2)
+        # scores are small ([*B, n, K+1, h]): computed densely, slot 0 is the agent itself
+        # (N_j U {j}, Eq. 13), then its K neighbour slots
+        other = torch.cat([s_other.unsqueeze(-2), gather_neighbors(s_other, index)], dim=-2)
         scores = F.leaky_relu(s_self.unsqueeze(-2) + other, self.negative_slope)
         valid = torch.cat([torch.ones_like(mask[..., :1]), mask], dim=-1)  # [*B, n, K+1]
         scores = scores.masked_fill(~valid.unsqueeze(-1), float("-inf"))
         alpha = torch.softmax(scores, dim=-2)  # over the K+1 slots, [*B, n, K+1, h]
         weighted = alpha[..., :1, :].transpose(-1, -2) * wm_heads  # [*B, n, h, d]
-        weighted = weighted + (alpha[..., 1:, :].unsqueeze(-1) * neigh).sum(-3)
+        # the weighted sum of neighbour features, only over the real slots (30-60% of K on
+        # battle): gather, scale and add back per agent
+        k = index.shape[-1]
+        pairs = mask.reshape(-1).nonzero().squeeze(-1)
+        neigh = gather_neighbors(wm, index, pairs).reshape(-1, self.heads, self.head_dim)
+        a = alpha[..., 1:, :].reshape(-1, self.heads).index_select(0, pairs)  # [P, h]
+        contrib = (a.unsqueeze(-1) * neigh).reshape(-1, hidden)
+        summed = wm.new_zeros(wm[..., 0].numel(), hidden).index_add(0, pairs // k, contrib)
+        weighted = weighted + summed.reshape(*lead, self.heads, self.head_dim)
         out = F.elu(weighted)  # Eq. 14
         return out.reshape(*lead, -1), alpha.mean(-1)
 

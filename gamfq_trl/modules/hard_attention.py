@@ -4,7 +4,6 @@ gives g_ij in {0, 1} (paper section 4.1, after Eq. 14)."""
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from tensordict.nn import TensorDictModule
 from tensordict.nn.probabilistic import InteractionType, interaction_type
 from tensordict.utils import NestedKey
@@ -20,8 +19,11 @@ class _HardAttentionNet(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(2 * dim, hidden), nn.ReLU(), nn.Linear(hidden, 2))
         self.tau = tau
 
-    def pair_logits(self, feature: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-        """``MLP(LN(e_j || e_i))`` for every agent j and neighbour slot, ``[*B, n, K, 2]``.
+    def pair_logits(
+        self, feature: torch.Tensor, index: torch.Tensor, pairs: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``MLP(LN(e_j || e_i))`` for every agent j and neighbour slot, ``[*B, n, K, 2]``;
+        with ``pairs`` (flat ids of ``(batch, agent, slot)``) only for those, ``[P, 2]``.
 
         Exact, but without materialising the ``[*B, n, K, 2D]`` pair features: the first
         linear layer of LN-then-Linear splits into per-agent projections, and the pair's
@@ -33,31 +35,45 @@ class _HardAttentionNet(nn.Module):
         w = first.weight * self.norm.weight  # fold the LN gain into the linear layer
         w_own, w_other = w[:, :d], w[:, d:]
         bias = first.bias + first.weight @ self.norm.bias
-        proj_own = feature @ w_own.T  # [*B, n, H]
-        proj_other = feature @ w_other.T
         w_sum = w.sum(-1)  # the projection of the pair mean
         stats = torch.stack([feature.sum(-1), feature.pow(2).sum(-1)], dim=-1)  # [*B, n, 2]
-        gathered = gather_neighbors(torch.cat([proj_other, stats], dim=-1), index)
-        other, other_stats = gathered[..., :-2], gathered[..., -2:]
-        total = stats.unsqueeze(-2) + other_stats  # [*B, n, K, 2]
+        own = torch.cat([feature @ w_own.T, stats], dim=-1)  # [*B, n, H+2]
+        other = torch.cat([feature @ w_other.T, stats], dim=-1)
+        if pairs is None:
+            own, other = own.unsqueeze(-2), gather_neighbors(other, index)  # [*B, n, K, H+2]
+        else:
+            own = own.reshape(-1, own.shape[-1]).index_select(0, pairs // index.shape[-1])
+            other = gather_neighbors(other, index, pairs)  # [P, H+2]
+        total = own[..., -2:] + other[..., -2:]
         mean = total[..., :1] / (2 * d)
         var = (total[..., 1:] / (2 * d) - mean.pow(2)).clamp_min(0.0)
         inv_std = torch.rsqrt(var + self.norm.eps)
-        hidden = (proj_own.unsqueeze(-2) + other - mean * w_sum) * inv_std + bias
+        hidden = (own[..., :-2] + other[..., :-2] - mean * w_sum) * inv_std + bias
         return self.mlp[2](self.mlp[1](hidden))
 
     def forward(
         self, feature: torch.Tensor, index: torch.Tensor, mask: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.pair_logits(feature, index)  # [*B, n, K, 2]
+        # only the real neighbour slots are computed (on battle 30-60% of the K slots hold a
+        # teammate within R); the others get gate 0 and logit 0
+        pairs = mask.reshape(-1).nonzero().squeeze(-1)
+        logits = self.pair_logits(feature, index, pairs)  # [P, 2]
+        diff = logits[:, 1] - logits[:, 0]
         itype = interaction_type()
         if itype in (InteractionType.DETERMINISTIC, InteractionType.MODE):
-            keep = (logits[..., 1] > logits[..., 0]).to(feature.dtype)
+            keep = (diff > 0).to(feature.dtype)
         else:
-            # straight-through: the forward pass is one-hot, gradients flow via the softmax
-            keep = F.gumbel_softmax(logits, tau=self.tau, hard=True, dim=-1)[..., 1]
-        keep = keep * mask.to(keep.dtype)
-        return keep, logits[..., 1] - logits[..., 0]
+            # Two-class straight-through Gumbel-softmax, in its exact binary form:
+            # softmax((l + g) / tau)[1] = sigmoid((l1 - l0 + g1 - g0) / tau) and g1 - g0 of two
+            # Gumbel(0, 1) draws is Logistic(0, 1). Forward: the hard 0/1 sample; backward:
+            # the gradient of the soft one (what F.gumbel_softmax(hard=True) does, without its
+            # slow softmax over a last dim of size 2).
+            u = torch.rand_like(diff).clamp_(1e-6, 1.0 - 1e-6)
+            soft = torch.sigmoid((diff + torch.log(u) - torch.log1p(-u)) / self.tau)
+            keep = (soft > 0.5).to(soft.dtype) - soft.detach() + soft
+        full = keep.new_zeros(2, mask.numel())
+        full = full.index_copy(1, pairs, torch.stack([keep, diff]))
+        return full[0].reshape(mask.shape), full[1].reshape(mask.shape)
 
 
 class HardAttention(TensorDictModule):

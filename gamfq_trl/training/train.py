@@ -349,7 +349,7 @@ def _postfix(
     for g in groups:
         out[g[:4]] = f"r{rec[f'{g}/reward']:.0f} k{rec[f'{g}/kills']} s{rec[f'{g}/survivors']}"
     if f"{groups[0]}/loss" in rec:
-        out["loss"] = f"{rec[f'{groups[0]}/loss']:.3f}"
+        out["loss"] = f"{rec[f'{groups[0]}/loss']:.2e}"
     if f"{groups[0]}/entropy" in rec:
         out["ent"] = f"{rec[f'{groups[0]}/entropy']:.2f}"
     for key, val in eval_log.items():
