@@ -251,6 +251,20 @@ def test_render(task):
     assert env.render_frame().shape == frame.shape
 
 
+@pytest.mark.parametrize("value", [-1, 21, 99])
+def test_out_of_range_action_raises_before_stepping(value):
+    env = make_env("battle", seed=0)
+    td = env.reset()
+    before = env.state_arrays()
+    td["red", "action"] = torch.zeros(1, 25, dtype=torch.int64)
+    td["blue", "action"] = torch.zeros(1, 25, dtype=torch.int64)
+    td["blue", "action"][0, 3] = value
+    with pytest.raises(ValueError, match=rf"action={value} of group 'blue'.*\[0, 21\)") as exc:
+        env.step(td)
+    assert "\n" not in str(exc.value)
+    assert all(np.array_equal(before[k], v) for k, v in env.state_arrays().items())
+
+
 @pytest.mark.parametrize(
     "kwargs, pattern",
     [

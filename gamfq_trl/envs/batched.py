@@ -122,6 +122,7 @@ class MAgentBatchedEnv(EnvBase):
         A_max = max(self.n_actions.values())
         self._D = 4 + A_max + len(SLOT_FEATURES) * self._K
         self._A = A_max
+        self._A_min = min(self.n_actions.values())
         self.obs_layout = {
             "hp": slice(0, 1),
             "position": slice(1, 3),
@@ -276,6 +277,8 @@ class MAgentBatchedEnv(EnvBase):
         B, N, G = self.num_envs, self._N, self._G
         act = torch.cat([tensordict.get((g, "action")) for g in self.group_names], -1)
         act = act.reshape(B, N).numpy()
+        if act.min() < 0 or act.max() >= self._A_min:
+            self._check_actions(act)
         was_alive = self._alive[:, :N].copy()
         rew = np.zeros((B, N), dtype=np.float32)  # 0 for agents dead before this step
         pos, hp, alive_all = self._pos, self._hp, self._alive
@@ -324,6 +327,17 @@ class MAgentBatchedEnv(EnvBase):
         out._set_str("truncated", trunc_t, validated=True, inplace=False)
         out._set_str("done", term_t | trunc_t, validated=True, inplace=False)
         return out
+
+    def _check_actions(self, act: np.ndarray) -> None:
+        """Raise a one-line error for an action outside its group's ``[0, n_actions)``."""
+        for g, (lo, hi) in zip(self.group_names, zip(self._off[:-1], self._off[1:])):
+            bad = act[:, lo:hi]
+            bad = bad[(bad < 0) | (bad >= self.n_actions[g])]
+            if bad.size:
+                raise ValueError(
+                    f"action={int(bad.flat[0])} of group {g!r} is not allowed; "
+                    f"expected an int in [0, {self.n_actions[g]})"
+                )
 
     # ------------------------------------------------------------------ features
     def _precompute(self) -> None:

@@ -184,7 +184,9 @@ def fill_group(
             position[b, l, 1] = y
             for c in range(n_act):
                 prev_oh[b, l, c] = 0.0
-            p = prev[b, i]
+            p = prev[b, i]  # in [0, n_act) or -1 (the env validates actions)
+            if p >= n_act:
+                p = -1  # never written out of bounds: numba does not check indices
             if p >= 0:
                 prev_oh[b, l, p] = 1.0
             for c in range(D):

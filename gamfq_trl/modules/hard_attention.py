@@ -36,7 +36,8 @@ class _HardAttentionNet(nn.Module):
         w_own, w_other = w[:, :d], w[:, d:]
         bias = first.bias + first.weight @ self.norm.bias
         w_sum = w.sum(-1)  # the projection of the pair mean
-        stats = torch.stack([feature.sum(-1), feature.pow(2).sum(-1)], dim=-1)  # [*B, n, 2]
+        # per-agent halves of the pair's LayerNorm statistics: sum x / 2D and sum x^2 / 2D
+        stats = torch.stack([feature.sum(-1), feature.pow(2).sum(-1)], dim=-1) / (2 * d)
         own = torch.cat([feature @ w_own.T, stats], dim=-1)  # [*B, n, H+2]
         other = torch.cat([feature @ w_other.T, stats], dim=-1)
         if pairs is None:
@@ -45,10 +46,12 @@ class _HardAttentionNet(nn.Module):
             own = own.reshape(-1, own.shape[-1]).index_select(0, pairs // index.shape[-1])
             other = gather_neighbors(other, index, pairs)  # [P, H+2]
         total = own[..., -2:] + other[..., -2:]
-        mean = total[..., :1] / (2 * d)
-        var = (total[..., 1:] / (2 * d) - mean.pow(2)).clamp_min(0.0)
-        inv_std = torch.rsqrt(var + self.norm.eps)
-        hidden = (own[..., :-2] + other[..., :-2] - mean * w_sum) * inv_std + bias
+        mean = total[..., :1]
+        inv_std = torch.rsqrt((total[..., 1:] - mean.pow(2)).clamp_min(0.0) + self.norm.eps)
+        # ((own + other) - mean w_sum) * inv_std + bias, with fused kernels (3 passes over
+        # the pairs instead of 5): the pair work dominates the GAMFQ update
+        centred = torch.addcmul(own[..., :-2] + other[..., :-2], mean, w_sum, value=-1.0)
+        hidden = torch.addcmul(bias, centred, inv_std)
         return self.mlp[2](self.mlp[1](hidden))
 
     def forward(
