@@ -34,7 +34,7 @@ class _GATLayer(nn.Module):
         hidden = wm.shape[-1]
         wm_heads = wm.reshape(*lead, self.heads, self.head_dim)  # [*B, n, h, d]
         # a_S^T [W m_j || W m_k] = a_self . W m_j + a_other . W m_k: both halves are per-agent
-        # scalars, so only W m and a_other . W m are gathered for the neighbour slots
+        # scalars, so the scores gather a_other . W m, and only the weighted sum gathers W m
         s_self = (wm_heads * self.att_self).sum(-1)  # [*B, n, h]
         s_other = (wm_heads * self.att_other).sum(-1)
         # scores are small ([*B, n, K+1, h]): computed densely, slot 0 is the agent itself

@@ -58,7 +58,8 @@ class _HardAttentionNet(nn.Module):
         self, feature: torch.Tensor, index: torch.Tensor, mask: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         # only the real neighbour slots are computed (on battle 30-60% of the K slots hold a
-        # teammate within R); the others get gate 0 and logit 0
+        # teammate within R); the others get gate 0 and logit 0. (nonzero syncs with the host
+        # on a GPU; on the CPU this is 3x cheaper than the dense pairs.)
         pairs = mask.reshape(-1).nonzero().squeeze(-1)
         logits = self.pair_logits(feature, index, pairs)  # [P, 2]
         diff = logits[:, 1] - logits[:, 0]
