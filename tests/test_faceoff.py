@@ -197,3 +197,25 @@ def test_world_mismatch_is_reported() -> None:
     assert same == {"max_steps": 30}
     with pytest.raises(RunError, match=r"/r1 and /r2: .*map_size"):
         eval_env_options([fake("/r1"), fake("/r2", map_size=30)], "battle")
+
+
+def test_distinct_games_counts_replayed_rounds() -> None:
+    from gamfq_trl.evaluation.faceoff import FaceoffResult
+
+    def rec(half: int, length: int, result: str) -> dict:
+        return {
+            "round": 0, "half": half, "side1_group": "red", "length": length,
+            "reward_a": 1.0, "reward_b": 2.0, "survivors_a": 3, "survivors_b": 4,
+            "outcome": "a", "side1_result": result, "side1_reward": 1.0, "side2_reward": 2.0,
+            "side1_survivors": 3, "side2_survivors": 4,
+        }  # fmt: skip
+
+    records = [rec(1, 100, "win")] * 3 + [rec(1, 90, "win"), rec(2, 100, "loss")]
+    res = FaceoffResult("x", "y", "gamfq", "mfq", None, None, "battle", None, 5, 0, 1, "final")
+    res.records = records
+    s = res.summary()
+    assert (s["half1"]["distinct_games"], s["half2"]["distinct_games"]) == (2, 1)
+    assert res.distinct_games() == 3
+    assert "side 1 wins 4/4 as group A, 0/1 as group B; distinct games 2 and 1" in (
+        res.format_summary()
+    )

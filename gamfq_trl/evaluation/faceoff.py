@@ -106,8 +106,26 @@ class FaceoffResult:
         )
         for half in (1, 2):
             h = summarize_outcomes(self.outcomes(half))
-            out[f"half{half}"] = {"wins": h.wins, "draws": h.draws, "losses": h.losses, "n": h.n}
+            out[f"half{half}"] = {
+                "wins": h.wins,
+                "draws": h.draws,
+                "losses": h.losses,
+                "n": h.n,
+                "distinct_games": self.distinct_games(half),
+            }
         return out
+
+    def distinct_games(self, half: int | None = None) -> int:
+        """How many different games the rounds were (same length, rewards and survivors).
+
+        Greedy policies on worlds that differ only in the engine seed often replay the same
+        game: rounds are still independent draws over the world seeds (so the Wilson
+        interval holds for these two policies), but few distinct games mean the outcome
+        hangs on a handful of situations, and the training seed matters more than N.
+        """
+        keys = ("length", "reward_a", "reward_b", "survivors_a", "survivors_b")
+        rs = [r for r in self.records if half is None or r["half"] == half]
+        return len({(r["half"], *(r.get(k) for k in keys)) for r in rs})
 
     def to_dict(self) -> dict[str, Any]:
         """Everything as plain JSON-able data: metadata, ``summary`` and ``records``."""
@@ -149,6 +167,13 @@ class FaceoffResult:
             f"side 1 win rate {s['win_rate']:.3f} (95% Wilson CI {s['win_low']:.3f}"
             f"-{s['win_high']:.3f}); mean round length {s['mean_length']:.1f}",
         ]
+        h1, h2 = s["half1"], s["half2"]
+        if h1["n"] and h2["n"]:
+            lines.append(
+                f"side 1 wins {h1['wins']}/{h1['n']} as group A, {h2['wins']}/{h2['n']} as "
+                f"group B; distinct games {h1['distinct_games']} and {h2['distinct_games']}"
+            )
+        return "\n".join(lines)
         return "\n".join(lines)
 
 
