@@ -5,8 +5,22 @@ from __future__ import annotations
 import torch
 
 
+def flat_neighbor_index(index: torch.Tensor, pool: int) -> torch.Tensor:
+    """``[*B, n, K]`` indices into a pool of ``pool`` agents per world -> flat ``[*B*n*K]``
+    row ids into the pool flattened over its leading dims (``values.reshape(-1, D)``)."""
+    n, k = index.shape[-2:]
+    worlds = index.numel() // (n * k)
+    if worlds == 1:
+        return index.reshape(-1)
+    offsets = torch.arange(0, worlds * pool, pool, device=index.device).view(worlds, 1, 1)
+    return (index.reshape(worlds, n, k) + offsets).reshape(-1)
+
+
 def gather_neighbors(
-    values: torch.Tensor, index: torch.Tensor, pairs: torch.Tensor | None = None
+    values: torch.Tensor,
+    index: torch.Tensor,
+    pairs: torch.Tensor | None = None,
+    flat_index: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Gather per-agent rows for each neighbour slot.
 
@@ -15,21 +29,19 @@ def gather_neighbors(
         index: ``[*B, n, K]`` int64 indices into ``n_pool``.
         pairs: optional ``[P]`` flat ids into ``index`` (``(batch, agent, slot)`` flattened):
             gather only those slots.
+        flat_index: :func:`flat_neighbor_index` of ``index``, if already computed.
 
     Returns:
         ``[*B, n, K, D]``, or ``[P, D]`` with ``pairs``.
     """
-    batch = index.shape[:-2]
-    n, k = index.shape[-2:]
-    pool, dim = values.shape[-2:]
+    dim = values.shape[-1]
     flat = values.reshape(-1, dim)
-    worlds = flat.shape[0] // pool
     # index_select on the flattened pool is faster than torch.gather with an expanded index
-    offsets = torch.arange(worlds, device=index.device).mul_(pool).view(worlds, 1, 1)
-    flat_index = (index.reshape(worlds, n, k) + offsets).reshape(-1)
+    if flat_index is None:
+        flat_index = flat_neighbor_index(index, values.shape[-2])
     if pairs is not None:
         return flat.index_select(0, flat_index.index_select(0, pairs))
-    return flat.index_select(0, flat_index).reshape(*batch, n, k, dim)
+    return flat.index_select(0, flat_index).reshape(*index.shape, dim)
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> torch.nn.Sequential:

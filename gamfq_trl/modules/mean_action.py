@@ -33,7 +33,7 @@ def masked_mean_action(
         weight: ``[*B, n, K]`` 0/1 weights (mask times gate); gradients flow through it.
     """
     neigh = gather_neighbors(pool_actions, index)  # [*B, n, K, A]
-    total = torch.einsum("...k,...ka->...a", weight, neigh)
+    total = torch.matmul(weight.unsqueeze(-2), neigh).squeeze(-2)  # einsum is slower here
     count = weight.sum(-1, keepdim=True)
     return total / count.clamp_min(1.0)
 
