@@ -300,3 +300,20 @@ def test_gat_matches_equations_13_14():
             alpha = torch.softmax(e, 0)
             expected = F.elu(sum(a * wm[i, h] for a, i in zip(alpha, slots)))
             torch.testing.assert_close(out[j, h * 4 : (h + 1) * 4], expected)
+
+
+def test_gat_and_attention_batched_equal_per_world():
+    """Batched worlds give the same outputs as each world alone (neighbour indices are
+    per world: a wrong flat offset would mix worlds)."""
+    gat = GATScheduler(8, 8, heads=2, group=G)
+    att = HardAttention(8, 8, group=G)
+    msg = torch.randn(3, 5, 8)
+    index = torch.randint(5, (3, 5, 4))
+    mask = torch.rand(3, 5, 4) < 0.6
+    td = TensorDict({G: {"message": msg, "neighbor_index": index, "neighbor_mask": mask}}, [3])
+    with set_interaction_type("deterministic"):
+        both = att(gat(td.clone()))
+        for b in range(3):
+            one = att(gat(td[b : b + 1].clone()))
+            for key in ("node_feature", "gat_weight", "gate", "gate_logit"):
+                torch.testing.assert_close(one[G, key][0], both[G, key][b], msg=key)
