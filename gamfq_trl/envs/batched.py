@@ -5,8 +5,9 @@ PettingZoo loop (NOTES section 5), because it goes through per-agent dicts and b
 clones a per-agent observation spec on every step. This env instead drives ``num_envs``
 engines through their batched numpy arrays (``get_pos``, ``get_observation``, ...), keeps
 every agent in a fixed slot for the whole episode (dead agents stay with ``mask`` False),
-computes the neighbourhoods with vectorised numpy over all worlds at once and writes the
-output TensorDict directly, without touching the specs at step time.
+computes the neighbourhoods and features with numba kernels (``features.py``) straight into
+the fresh output arrays, and builds the output TensorDict without touching the specs at step
+time.
 """
 
 from __future__ import annotations

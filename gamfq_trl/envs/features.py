@@ -173,6 +173,7 @@ def fill_group(
     n_act = prev_oh.shape[2]
     D = obs.shape[2]
     keys = np.empty(K, dtype=np.int64)
+    nkeys = np.empty(K, dtype=np.int64)
     slot0 = 4 + a_max
     for b in range(B):
         for l in range(hi - lo):  # noqa: E741
@@ -215,14 +216,19 @@ def fill_group(
             if p >= 0:
                 obs[b, l, 3 + p] = 1.0
             obs[b, l, 3 + a_max] = last_rew[b, i] * inv_rscale
-            # observation slots: closest alive entities of any kind within R
+            # one pass over the entities fills both candidate lists: observation slots
+            # (closest alive entities of any kind within R) and mean-action / message-passing
+            # neighbours (the same rule restricted to agent columns [nb_lo, nb_hi))
             count = 0
+            n_count = 0
             for j in range(M):
                 if j == i or not alive[b, j]:
                     continue
                 d = abs(pos[b, j, 0] - x) + abs(pos[b, j, 1] - y)
                 if d < radius:
                     count = _insert(keys, count, d * M + j, K)
+                    if nb_lo <= j < nb_hi:
+                        n_count = _insert(nkeys, n_count, d * M + j, K)
             for k in range(count):
                 j = keys[k] % M
                 s = slot0 + SLOT_WIDTH * k
@@ -237,16 +243,8 @@ def fill_group(
                 obs[b, l, s + 4] = hp[b, j]
                 obs[b, l, s + 5] = (pos[b, j, 0] - x) * inv_radius
                 obs[b, l, s + 6] = (pos[b, j, 1] - y) * inv_radius
-            # mean-action / message-passing neighbours
-            count = 0
-            for j in range(nb_lo, nb_hi):
-                if j == i or not alive[b, j]:
-                    continue
-                d = abs(pos[b, j, 0] - x) + abs(pos[b, j, 1] - y)
-                if d < radius:
-                    count = _insert(keys, count, d * M + j, K)
-            for k in range(count):
-                nidx[b, l, k] = keys[k] % M - nb_lo
+            for k in range(n_count):
+                nidx[b, l, k] = nkeys[k] % M - nb_lo
                 nmask[b, l, k] = True
 
 
