@@ -3,6 +3,7 @@ name: iql
 hidden: 64
 recurrent: true
 view_grid: false        # also encode the view grid with a small conv net (needs env.view_grid=true)
+view_encoder: mlp      # view grid encoder: mlp (flattened grid) | conv (two stride-2 convs)
 lr: 1.0e-4
 gamma: 0.95
 tau: 0.005

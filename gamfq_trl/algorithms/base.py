@@ -26,8 +26,9 @@ class QAlgorithmConfig:
     Attributes:
         hidden: encoder, LSTM and Q-head width.
         recurrent: use the LSTM trunk (paper Eq. 10); ``False`` feeds the encoding directly.
-        view_grid: also encode the MAgent2 view grid with a small conv net (needs the env's
-            ``view_grid=True``).
+        view_grid: also encode the MAgent2 view grid (needs the env's ``view_grid=True``).
+        view_encoder: ``mlp`` (the flattened grid, cell-exact) or ``conv`` (two stride-2
+            convolutions); see :class:`~gamfq_trl.modules.ObservationEncoder`.
         lr: Adam learning rate.
         gamma: discount.
         tau: soft target-update rate, applied after every mini-batch.
@@ -45,6 +46,7 @@ class QAlgorithmConfig:
     hidden: int = 64
     recurrent: bool = True
     view_grid: bool = False
+    view_encoder: str = "mlp"
     lr: float = 1e-4
     gamma: float = 0.95
     tau: float = 0.005
@@ -73,6 +75,8 @@ class GroupAgent:
         target_updater: ``SoftUpdate`` or ``None``.
         stats_keys: tensordict keys worth logging (e.g. the attention gate).
         on_policy: train on each fresh batch instead of replay samples (MFAC).
+        shared_with: the group whose networks this group plays and learns with
+            (``train.shared_network=true``), else ``None``.
     """
 
     group: str
@@ -86,6 +90,7 @@ class GroupAgent:
     grad_clip: float = 10.0
     stats_keys: dict[str, Any] = field(default_factory=dict)
     on_policy: bool = False
+    shared_with: str | None = None
 
     def set_progress(self, fraction: float) -> None:
         """Anneal exploration; keep the loss's Boltzmann target temperature in sync."""
@@ -109,7 +114,13 @@ def build_trunk(
             raise ValueError("algo.view_grid=true needs the env built with env.view_grid=true")
         view_shape = tuple(view_spec.shape[-3:])  # C, H, W
     modules: list[TensorDictModuleBase] = [
-        ObservationEncoder(env.obs_dim[group], cfg.hidden, group=group, view_shape=view_shape)
+        ObservationEncoder(
+            env.obs_dim[group],
+            cfg.hidden,
+            group=group,
+            view_shape=view_shape,
+            view_encoder=cfg.view_encoder,
+        )
     ]
     primers: list[Any] = []
     if cfg.recurrent:

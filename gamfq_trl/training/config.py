@@ -33,6 +33,8 @@ class TrainConfig:
         pool_every: episodes between snapshots.
         pool_probability: chance that a collector batch is played against a snapshot (the
             group played by the snapshot does not learn from that batch).
+        shared_network: one network plays and learns for both (symmetric) groups, from both
+            teams' transitions (battle tasks only).
     """
 
     episodes: int = 100
@@ -52,6 +54,7 @@ class TrainConfig:
     opponent_pool: int = 0
     pool_every: int = 20
     pool_probability: float = 0.5
+    shared_network: bool = False
 
 
 def register_configs() -> None:

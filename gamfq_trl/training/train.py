@@ -34,6 +34,7 @@ from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
 from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
+from gamfq_trl.training.sharing import share_network, swap_groups
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -65,6 +66,11 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
+    if bool(t.shared_network) and int(t.opponent_pool):
+        raise ValueError(
+            "train.shared_network=true and train.opponent_pool>0 cannot be combined "
+            "(a snapshot would replace the network both teams play); set one of them off"
+        )
     if not 0.0 <= float(t.pool_probability) <= 1.0:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
@@ -141,16 +147,23 @@ def learn(
 
     Off-policy agents: ``replay_ratio * new steps / batch_size`` replay mini-batches once the
     buffer holds ``warmup_steps``. On-policy agents (MFAC): one pass over the fresh batch."""
-    off = {g: a for g, a in agents.items() if not a.on_policy}
+    owners = {g: a for g, a in agents.items() if a.shared_with is None}
+    off = {g: a for g, a in owners.items() if not a.on_policy}
     off = {g: a for g, a in off.items() if len(buffers[g]) >= int(cfg.train.warmup_steps)}
-    on = {g: a for g, a in agents.items() if a.on_policy}
+    on = {g: a for g, a in owners.items() if a.on_policy}
     results: list[dict[str, float]] = []
     if off:
-        n = math.ceil(float(cfg.train.replay_ratio) * batch.numel() / int(cfg.train.batch_size))
+        # a shared network gets one buffer entry per playing group and world step
+        share = 1 + sum(a.shared_with is not None for a in agents.values())
+        new_entries = batch.numel() * share
+        n = math.ceil(float(cfg.train.replay_ratio) * new_entries / int(cfg.train.batch_size))
         for _ in range(n):
             results.append(update(off, {g: buffers[g].sample() for g in off}, counters))
     if on:
         flat = batch.reshape(-1)
+        for g, a in agents.items():
+            if a.shared_with is not None and a.shared_with in on:
+                flat = torch.cat([flat, swap_groups(flat, a.shared_with, g)])
         order = torch.randperm(flat.numel(), device=flat.device)
         for idx in order.split(int(cfg.train.batch_size)):
             results.append(update(on, flat[idx], counters))
@@ -204,6 +217,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     seed_everything(int(cfg.seed))
     base_env = make_env(**env_options(cfg))
     agents = build_agents(base_env, cfg, device)
+    if t.shared_network:
+        agents = share_network(agents, base_env)
     primers = [p for a in agents.values() for p in a.primers]
     # clones: the env expands its primers' specs to its batch, the agents keep pristine ones
     env = TransformedEnv(base_env, Compose(*[p.clone() for p in primers])) if primers else base_env
@@ -237,7 +252,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             batch_size=int(t.batch_size),
         )
         for g, a in agents.items()
-        if not a.on_policy
+        if not a.on_policy and a.shared_with is None
     }
     num_envs = base_env.num_envs
     collector = Collector(
@@ -270,9 +285,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             snapshot_group = pool.opponent if pool is not None else None
             learners = {g: a for g, a in agents.items() if g != snapshot_group}
             for g in learners:
-                if g in buffers:
-                    keys = agents[g].loss.in_keys
-                    buffers[g].extend(batch.reshape(-1).select(*keys, strict=False))
+                owner = agents[g].shared_with or g
+                if owner in buffers:
+                    steps = batch if owner == g else swap_groups(batch, owner, g)
+                    keys = agents[owner].loss.in_keys
+                    buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
             loss_log = learn(learners, batch, buffers, cfg, counters) or loss_log
             stats = batch_stats(batch, agents)
             due_eval = due_pool = False

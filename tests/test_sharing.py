@@ -1,0 +1,83 @@
+"""One network for both self-play teams (``train.shared_network``): the swap, acting for the
+second group, the shared buffer and the symmetric-groups check."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import TINY, compose_config
+from tensordict import TensorDict
+
+from gamfq_trl.algorithms import build_agent
+from gamfq_trl.envs import make_env
+from gamfq_trl.training import train
+from gamfq_trl.training.episode_stats import read_episode_log
+from gamfq_trl.training.sharing import share_network, swap_groups
+
+MFQ = {"hidden": 16, "recurrent": False}
+
+
+def test_swap_groups_swaps_root_and_next_without_copying():
+    a, b = torch.zeros(3, 2), torch.ones(3, 2)
+    td = TensorDict(
+        {"red": {"x": a}, "blue": {"x": b}, "next": {"red": {"r": a}, "blue": {"r": b}}}, [3]
+    )
+    out = swap_groups(td, "red", "blue")
+    assert out["red", "x"] is b and out["blue", "x"] is a
+    assert out["next", "red", "r"] is b and out["next", "blue", "r"] is a
+    assert td["red", "x"] is a  # the input is untouched
+
+
+@pytest.mark.parametrize("recurrent", [False, True])
+def test_second_group_acts_with_the_first_groups_network(recurrent):
+    env = make_env(task="battle", n_red=4, n_blue=4, map_size=16, seed=0)
+    opts = {**MFQ, "recurrent": recurrent}
+    agents = {g: build_agent("mfq", env, g, opts) for g in env.group_names}
+    agents = share_network(agents, env)
+    red, blue = agents["red"], agents["blue"]
+    assert blue.shared_with == "red" and blue.loss is red.loss
+    td = env.reset()
+    if recurrent:
+        for g in ("red", "blue"):
+            for k in ("lstm_h", "lstm_c"):
+                td.set((g, k), torch.randn(1, 4, 16))
+    td["blue", "observation"] = torch.randn_like(td["blue", "observation"])
+    out = blue.policy(td.clone())
+    # the owner's network run on blue's entries placed under "red" gives the same Q values
+    ref = red.value_network(swap_groups(td.clone(), "red", "blue"))
+    torch.testing.assert_close(out["blue", "action_value"], ref["red", "action_value"])
+    own = red.value_network(td.clone())["red", "action_value"]
+    assert not torch.equal(out["blue", "action_value"], own)
+    if recurrent:
+        torch.testing.assert_close(out["next", "blue", "lstm_h"], ref["next", "red", "lstm_h"])
+
+
+def test_asymmetric_groups_are_refused():
+    env = make_env(task="predator_prey", n_predator=4, n_prey=4, map_size=16, seed=0)
+    agents = {g: build_agent("mfq", env, g, MFQ) for g in env.group_names}
+    with pytest.raises(ValueError, match="symmetric groups"):
+        share_network(agents, env)
+
+
+def test_shared_training_fills_one_buffer_from_both_teams(tmp_path):
+    over = ["algo=mfq", "algo.hidden=16", "train.replay_ratio=2"]
+    solo = read_episode_log(_train(tmp_path / "solo", over) / "episodes.jsonl")
+    shared = read_episode_log(
+        _train(tmp_path / "shared", [*over, "train.shared_network=true"]) / "episodes.jsonl"
+    )
+    # one network: twice the buffer entries per world step, so twice the mini-batches,
+    # and the losses are logged once, under the owner
+    assert shared[-1]["updates"] == 2 * solo[-1]["updates"]
+    assert "red/loss" in shared[-1] and "blue/loss" not in shared[-1]
+    assert "blue/loss" in solo[-1]
+
+
+def test_shared_network_with_opponent_pool_is_refused(tmp_path):
+    cfg = compose_config([*TINY, "train.shared_network=true", "train.opponent_pool=2"])
+    with pytest.raises(ValueError, match="cannot be combined"):
+        train(cfg, tmp_path / "run")
+
+
+def _train(run_dir, extra):
+    train(compose_config([*TINY, *extra]), run_dir)
+    return run_dir
