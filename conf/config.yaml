@@ -6,6 +6,11 @@ defaults:
   - train: default
   - _self_
 
+# the training default adds the view grid to every algorithm's input (docs/learning.md: it is
+# what lets a team aim its attacks); algo.view_grid=false goes back to the feature vector
+algo:
+  view_grid: true
+
 seed: 0          # seeds python, numpy, torch and the worlds (CPU runs are repeatable)
 device: cpu      # cpu | cuda | cuda:N (networks, replay buffer and losses)
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
@@ -27,12 +28,26 @@ from gamfq_trl.envs import make_env
 from gamfq_trl.training.config import TrainConfig
 
 
+def training_config(overrides: list[str]):
+    """The config ``scripts/train.py`` would run with ``overrides`` (the training defaults)."""
+    from hydra import compose, initialize_config_dir
+
+    from gamfq_trl.training.config import register_configs
+
+    register_configs()
+    with initialize_config_dir(
+        config_dir=str(Path(__file__).parents[1] / "conf"), version_base="1.3"
+    ):
+        return compose("config", overrides=overrides)
+
+
 def build(algo: str, task: str) -> dict:
     """Env, agents and acting policy of ``algo`` (both groups)."""
     torch.manual_seed(0)
-    opts = OmegaConf.to_container(OmegaConf.load(f"conf/algo/{algo}.yaml"))
+    cfg = training_config([f"algo={algo}", f"env={task}"])
+    opts = OmegaConf.to_container(cfg.algo, resolve=True)
     opts.pop("name")
-    base = make_env(task, seed=0, max_steps=10_000)
+    base = make_env(task, seed=0, max_steps=10_000, view_grid=bool(cfg.env.view_grid))
     agents = {g: build_agent(algo, base, g, opts) for g in base.group_names}
     env = TransformedEnv(base, Compose(*[p.clone() for a in agents.values() for p in a.primers]))
     policy = TensorDictSequential(*[a.policy for a in agents.values()])

@@ -23,6 +23,9 @@ TINY = [
     "train.batch_size=4",
     "train.checkpoint_every=1",
     "logger=none",
+    # two networks, so per-group behaviour (losses, checkpoints) stays visible; the shared
+    # network (the battle default) has its own tests in test_sharing.py
+    "train.shared_network=false",
 ]
 
 # tiny env overrides per task (the TINY list above is battle's)

@@ -294,12 +294,11 @@ def test_bad_inputs(kwargs, pattern, monkeypatch):
 
 @pytest.mark.parametrize("task", list(TASKS))
 def test_hydra_env_configs(task):
-    from pathlib import Path
-
+    from conftest import compose_config
     from omegaconf import OmegaConf
 
-    path = Path(__file__).parents[1] / "conf" / "env" / f"{task}.yaml"
-    cfg = OmegaConf.to_container(OmegaConf.load(path))
+    cfg = OmegaConf.to_container(compose_config([f"env={task}"]).env, resolve=True)
+    assert cfg["view_grid"] is True  # the training default follows algo.view_grid
     env = make_env(**cfg)
     assert env.task.name == task and env.n_agents == EXPECTED[task]
 

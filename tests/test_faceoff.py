@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _train(out: Path, algo: str, task: str = "battle", seed: int = 0, **env) -> Path:
     from gamfq_trl.training import train
-    from gamfq_trl.training.config import TrainConfig
+    from gamfq_trl.training.config import TrainConfig, algo_schema
 
-    acfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "algo" / f"{algo}.yaml"))
+    acfg = OmegaConf.to_container(OmegaConf.structured(algo_schema(algo)))
     tcfg = TrainConfig(
         episodes=2, warmup_steps=10, steps_per_batch=20, checkpoint_every=0, threads=1
     )

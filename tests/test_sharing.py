@@ -61,7 +61,8 @@ def test_asymmetric_groups_are_refused():
 
 def test_shared_training_fills_one_buffer_from_both_teams(tmp_path):
     over = ["algo=mfq", "algo.hidden=16", "train.replay_ratio=2"]
-    solo = read_episode_log(_train(tmp_path / "solo", over) / "episodes.jsonl")
+    solo_run = _train(tmp_path / "solo", [*over, "train.shared_network=false"])
+    solo = read_episode_log(solo_run / "episodes.jsonl")
     shared = read_episode_log(
         _train(tmp_path / "shared", [*over, "train.shared_network=true"]) / "episodes.jsonl"
     )
@@ -70,6 +71,15 @@ def test_shared_training_fills_one_buffer_from_both_teams(tmp_path):
     assert shared[-1]["updates"] == 2 * solo[-1]["updates"]
     assert "red/loss" in shared[-1] and "blue/loss" not in shared[-1]
     assert "blue/loss" in solo[-1]
+
+
+def test_shared_network_default_follows_the_task():
+    from gamfq_trl.training.train import use_shared_network
+
+    assert use_shared_network(compose_config(["env=battle"]))
+    assert use_shared_network(compose_config(["env=battle_gathering"]))
+    assert not use_shared_network(compose_config(["env=predator_prey"]))
+    assert not use_shared_network(compose_config(["env=battle", "train.opponent_pool=2"]))
 
 
 def test_shared_network_with_opponent_pool_is_refused(tmp_path):

@@ -238,6 +238,7 @@ def test_multirun_sweep_joblib_launcher(tmp_path):
 def test_view_grid_encoder_trains_and_needs_the_env_view(tmp_path):
     run_dir, records = run(tmp_path, "env.view_grid=true", "algo.view_grid=true", name="vg")
     assert (run_dir / "checkpoints" / "final.pt").is_file() and len(records) == 2
-    cfg = compose_config([*TINY, "algo.view_grid=true"])
+    # the env follows algo.view_grid by default; an explicit env.view_grid=false is refused
+    cfg = compose_config([*TINY, "algo.view_grid=true", "env.view_grid=false"])
     with pytest.raises(ValueError, match="env.view_grid=true"):
         train(cfg, tmp_path / "bad")

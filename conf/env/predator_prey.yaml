@@ -7,7 +7,7 @@ max_neighbors: 20       # K neighbour slots per agent
 seed: null              # base seed (null = random)
 num_envs: 1             # worlds stepped together (env batch size)
 neighborhood: team      # neighbor_index over teammates ("team") or all groups ("all")
-view_grid: false        # also emit (g, "view") [B, n, C, H, W]
+view_grid: ${algo.view_grid}  # also emit (g, "view") [B, n, C, H, W]; follows algo.view_grid
 n_predator: 40          # predators (2x2)
 n_prey: 20              # prey (1x1)
 predator_size: 2        # predator body side

@@ -4,6 +4,7 @@ they form the mean action)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,6 +28,8 @@ class QAlgorithmConfig:
         hidden: encoder, LSTM and Q-head width.
         recurrent: use the LSTM trunk (paper Eq. 10); ``False`` feeds the encoding directly.
         view_grid: also encode the MAgent2 view grid (needs the env's ``view_grid=True``).
+            Off here so that agents build on any env; the training config (``conf/config.yaml``)
+            turns it on, with the env's.
         view_encoder: ``mlp`` (the flattened grid, cell-exact) or ``conv`` (two stride-2
             convolutions); see :class:`~gamfq_trl.modules.ObservationEncoder`.
         lr: Adam learning rate.
@@ -44,20 +47,65 @@ class QAlgorithmConfig:
     """
 
     hidden: int = 64
-    recurrent: bool = True
+    recurrent: bool = False
     view_grid: bool = False
     view_encoder: str = "mlp"
-    lr: float = 1e-4
+    lr: float = 5e-4
     gamma: float = 0.95
     tau: float = 0.005
     loss_function: str = "smooth_l1"
-    target: str = "boltzmann"
-    temperature_start: float = 1.0
-    temperature_end: float = 0.05
+    target: str = "double"
+    temperature_start: float = 0.0
+    temperature_end: float = 0.0
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     grad_clip: float = 10.0
     reward_scale: float = 0.01
+
+    def __post_init__(self) -> None:
+        """Reject values that cannot work, with a one-line message naming the option."""
+        _check(self.hidden > 0, "hidden", self.hidden, "an integer > 0")
+        _check(math.isfinite(self.lr) and self.lr > 0, "lr", self.lr, "a finite number > 0")
+        _check(0.0 <= self.gamma <= 1.0, "gamma", self.gamma, "in [0, 1]")
+        _check(0.0 < self.tau <= 1.0, "tau", self.tau, "in (0, 1]")
+        _check(
+            self.loss_function in ("smooth_l1", "l2", "l1"),
+            "loss_function",
+            self.loss_function,
+            "smooth_l1, l2 or l1",
+        )
+        _check(
+            self.target in ("boltzmann", "double", "max"),
+            "target",
+            self.target,
+            "boltzmann, double or max",
+        )
+        _check(
+            self.view_encoder in ("mlp", "conv"), "view_encoder", self.view_encoder, "mlp or conv"
+        )
+        for name in ("temperature_start", "temperature_end"):
+            val = getattr(self, name)
+            _check(math.isfinite(val) and val >= 0, name, val, "a finite number >= 0")
+        for name in ("epsilon_start", "epsilon_end"):
+            val = getattr(self, name)
+            _check(0.0 <= val <= 1.0, name, val, "in [0, 1]")
+        _check(
+            math.isfinite(self.grad_clip) and self.grad_clip > 0,
+            "grad_clip",
+            self.grad_clip,
+            "a finite number > 0",
+        )
+        _check(
+            math.isfinite(self.reward_scale) and self.reward_scale > 0,
+            "reward_scale",
+            self.reward_scale,
+            "a finite number > 0",
+        )
+
+
+def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ValueError(f"algo.{name}={value!r} is not allowed; it must be {allowed}")
 
 
 @dataclass
@@ -127,10 +175,13 @@ def build_trunk(
         lstm = MultiAgentLSTM(cfg.hidden, cfg.hidden, group=group)
         modules.append(lstm)
         primers.append(lstm.make_primer(env.n_agents[group]))
-        state_key = (group, "hidden")
-    else:
-        state_key = (group, "embedding")
-    return modules, state_key, primers
+    return modules, trunk_state_key(group, cfg), primers
+
+
+def trunk_state_key(group: str, cfg: QAlgorithmConfig) -> tuple[str, str]:
+    """The key of the agent state the trunk writes: the LSTM's ``hidden`` or, without the
+    LSTM, the encoder's ``embedding``."""
+    return (group, "hidden") if cfg.recurrent else (group, "embedding")
 
 
 def make_selector(group: str, cfg: QAlgorithmConfig) -> BoltzmannActionSelector:

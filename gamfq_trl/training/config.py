@@ -3,7 +3,7 @@ rejected by Hydra before anything runs)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 
 from hydra.core.config_store import ConfigStore
 
@@ -23,7 +23,8 @@ class TrainConfig:
         exploration_episodes: episodes over which exploration decays to its end value.
         checkpoint_every: episodes between checkpoints (0: only at the end).
         resume: a run directory to continue (its checkpoints/last.pt).
-        threads: torch CPU threads (0 keeps torch's default).
+        threads: torch CPU threads (0 keeps torch's default). One is fastest for these small
+            networks on few cores (torch's default ran a workload 17x slower here).
         eval_every: episodes between evaluations against fixed opponents (0: never); the
             best evaluation score keeps ``checkpoints/best.pt``.
         eval_rounds: greedy rounds per opponent per evaluation (half on each side).
@@ -34,7 +35,8 @@ class TrainConfig:
         pool_probability: chance that a collector batch is played against a snapshot (the
             group played by the snapshot does not learn from that batch).
         shared_network: one network plays and learns for both (symmetric) groups, from both
-            teams' transitions (battle tasks only).
+            teams' transitions (battle tasks only); ``null`` (default): on for the battle
+            tasks unless ``opponent_pool`` > 0, off for predator_prey.
     """
 
     episodes: int = 100
@@ -46,7 +48,7 @@ class TrainConfig:
     exploration_episodes: int = 30
     checkpoint_every: int = 50
     resume: str | None = None
-    threads: int = 0
+    threads: int = 1
     eval_every: int = 25
     eval_rounds: int = 20
     eval_opponents: list[str] = field(default_factory=lambda: ["random", "scripted"])
@@ -54,9 +56,30 @@ class TrainConfig:
     opponent_pool: int = 0
     pool_every: int = 20
     pool_probability: float = 0.5
-    shared_network: bool = False
+    shared_network: bool | None = None
+
+
+def algo_schema(name: str) -> type:
+    """The Hydra schema of algorithm ``name``: its config dataclass plus the ``name`` key.
+
+    The YAMLs in ``conf/algo/`` start from it (``defaults: [base_<name>, _self_]``) and hold
+    only what differs, so every option is typed and documented once, in the dataclass."""
+    from gamfq_trl.algorithms import get_algorithm
+
+    cls = get_algorithm(name).CONFIG
+    return make_dataclass(
+        f"{cls.__name__}Schema_{name}",
+        [("name", str, field(default=name))],
+        bases=(cls,),
+    )
 
 
 def register_configs() -> None:
-    """Register the schemas with Hydra's ConfigStore (call before ``hydra.main`` runs)."""
-    ConfigStore.instance().store(group="train", name="base_train", node=TrainConfig)
+    """Register the schemas with Hydra's ConfigStore (call before ``hydra.main`` runs):
+    ``train/base_train`` and ``algo/base_<name>`` for every algorithm."""
+    from gamfq_trl.algorithms import ALGORITHMS
+
+    store = ConfigStore.instance()
+    store.store(group="train", name="base_train", node=TrainConfig)
+    for name in ALGORITHMS:
+        store.store(group="algo", name=f"base_{name}", node=algo_schema(name))

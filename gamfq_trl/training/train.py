@@ -34,7 +34,7 @@ from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
 from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
-from gamfq_trl.training.sharing import share_network, swap_groups
+from gamfq_trl.training.sharing import SYMMETRIC_TASKS, share_network, swap_groups
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -66,7 +66,7 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
-    if bool(t.shared_network) and int(t.opponent_pool):
+    if t.shared_network is True and int(t.opponent_pool):
         raise ValueError(
             "train.shared_network=true and train.opponent_pool>0 cannot be combined "
             "(a snapshot would replace the network both teams play); set one of them off"
@@ -75,6 +75,15 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
+
+
+def use_shared_network(cfg: DictConfig) -> bool:
+    """``train.shared_network``, with ``null`` (the default) meaning: on for tasks whose two
+    groups are the same agent type (battle tasks), unless an opponent pool is used."""
+    choice = cfg.train.shared_network
+    if choice is None:
+        return cfg.env.task in SYMMETRIC_TASKS and not int(cfg.train.opponent_pool)
+    return bool(choice)
 
 
 def algo_options(cfg: DictConfig) -> dict[str, Any]:
@@ -217,7 +226,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     seed_everything(int(cfg.seed))
     base_env = make_env(**env_options(cfg))
     agents = build_agents(base_env, cfg, device)
-    if t.shared_network:
+    if use_shared_network(cfg):
         agents = share_network(agents, base_env)
     primers = [p for a in agents.values() for p in a.primers]
     # clones: the env expands its primers' specs to its batch, the agents keep pristine ones
