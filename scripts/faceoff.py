@@ -1,4 +1,4 @@
-"""Face-off between two trained runs (or ``random`` / ``scripted``), sides swapped halfway.
+"""Face-off between two runs or fixed opponents (random, chaser, scripted), sides swapped halfway.
 
     python scripts/faceoff.py RUN1 RUN2 --rounds 100 --which final --out results/
 
@@ -20,8 +20,8 @@ import torch
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run1", help="run directory, 'random' or 'scripted'")
-    p.add_argument("run2", help="run directory, 'random' or 'scripted'")
+    p.add_argument("run1", help="run directory, 'random', 'chaser' or 'scripted'")
+    p.add_argument("run2", help="run directory, 'random', 'chaser' or 'scripted'")
     p.add_argument("--rounds", type=int, default=1000, help="rounds in all (default 1000)")
     p.add_argument("--which", default="final", choices=["final", "best", "last"])
     p.add_argument("--out", default="results", help="output folder (default results/)")

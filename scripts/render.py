@@ -1,4 +1,4 @@
-"""A GIF of one greedy face-off round between two runs (or ``random`` / ``scripted``).
+"""A GIF of one greedy face-off round between two runs (or random / chaser / scripted).
 
     python scripts/render.py RUN1 RUN2 --out results/round.gif [--swap] [--seed 0]
 
@@ -23,8 +23,8 @@ import torch
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run1", help="run directory, 'random' or 'scripted' (group A)")
-    p.add_argument("run2", help="run directory, 'random' or 'scripted' (group B)")
+    p.add_argument("run1", help="run directory, 'random', 'chaser' or 'scripted' (group A)")
+    p.add_argument("run2", help="run directory, 'random', 'chaser' or 'scripted' (group B)")
     p.add_argument("--out", default="results/round.gif", help="GIF path")
     p.add_argument("--which", default="final", choices=["final", "best", "last"])
     p.add_argument("--task", default=None, help="task, needed only when both are fixed")

@@ -3,11 +3,12 @@
     python scripts/round_robin.py RUN [RUN ...] --rounds 100 --out results/rr
     python scripts/round_robin.py --runs-dir runs/battle --rounds 100 --out results/rr
 
-Entries can be run directories, ``random`` or ``scripted``; ``--runs-dir`` adds every run
-found under a folder. Writes ``round_robin.md`` (the paper's ELO table in the layout of its
-Tables 2-4, Bradley-Terry Elo per algorithm and per run with bootstrap intervals, and the
-wins matrix), ``round_robin.json`` and one ``faceoffs/faceoff_<i>_<j>.json`` per pair
-(reused when present, so an interrupted tournament resumes). Bad input fails with a
+Entries can be run directories, ``random``, ``chaser`` or ``scripted``; ``--runs-dir`` adds
+every run found under a folder. Writes ``round_robin.md`` (the paper's ELO table in the
+layout of its Tables 2-4, Bradley-Terry Elo per algorithm and per run with bootstrap
+intervals, and the wins matrix), ``round_robin.json`` and one
+``faceoffs/faceoff_<i>_<j>.json`` per pair (reused when present, so an interrupted
+tournament resumes). Bad input fails with a
 one-line error and exit code 2 before any round is played.
 """
 
@@ -23,7 +24,7 @@ import torch
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("entries", nargs="*", help="run directories, 'random' or 'scripted'")
+    p.add_argument("entries", nargs="*", help="run directories, 'random', 'chaser' or 'scripted'")
     p.add_argument("--runs-dir", default=None, help="also add every run under this folder")
     p.add_argument("--rounds", type=int, default=1000, help="rounds per pair (default 1000)")
     p.add_argument("--which", default="final", choices=["final", "best", "last"])

@@ -16,7 +16,12 @@ from gamfq_trl.evaluation.actions import (
     attack_offsets,
     move_offsets,
 )
-from gamfq_trl.evaluation.opponents import RandomPolicy, ScriptedPolicy, make_opponent
+from gamfq_trl.evaluation.opponents import (
+    ChaserPolicy,
+    RandomPolicy,
+    ScriptedPolicy,
+    make_opponent,
+)
 from gamfq_trl.evaluation.stats import battle_winner
 
 gw = magent2.gridworld
@@ -201,6 +206,82 @@ def test_scripted_predator_and_prey() -> None:
     assert 1 + dx >= 1 and 1 + dy >= 1
 
 
+def _gap(a: tuple[int, int], wa: int, b: tuple[int, int], wb: int) -> float:
+    """Euclidean gap between two blocks, written out per axis (the test's own geometry)."""
+    d = [max(b[i] - (a[i] + wa - 1), a[i] - (b[i] + wb - 1), 0) for i in (0, 1)]
+    return (d[0] ** 2 + d[1] ** 2) ** 0.5
+
+
+def _best_moves(table: ActionTable, pos, target, wt: int, map_size: int = 28, flee=False):
+    """Indices of the in-bounds moves that minimise (maximise when ``flee``) the body gap to
+    ``target``, never onto it."""
+    w, scores = table.width, {}
+    for i, (dx, dy) in enumerate(table.moves):
+        new = (pos[0] + dx, pos[1] + dy)
+        if not all(1 <= c <= map_size - 1 - w for c in new):
+            continue
+        g = _gap(new, w, target, wt)
+        if g > 0 or flee:
+            scores[i] = -g if flee else g
+    best = min(scores.values())
+    return {i for i, v in scores.items() if abs(v - best) < 1e-9}
+
+
+@pytest.mark.parametrize(
+    ("task", "group", "enemy"), [("battle", "red", "blue"), ("predator_prey", "predator", "prey")]
+)
+def test_chaser_attacks_adjacent_enemy(task: str, group: str, enemy: str) -> None:
+    table = action_table("small" if task == "battle" else "predator")
+    policy = ChaserPolicy(task, group)
+    for k, (dx, dy) in enumerate(table.attacks):
+        td = _td({group: [(10, 10)], enemy: [(10 + dx, 10 + dy), (3, 3)]})
+        assert _act(policy, td) == [table.attack_base + k]
+
+
+def test_chaser_steps_towards_nearest_body_without_look_ahead() -> None:
+    small = action_table("small")
+    policy = ChaserPolicy("battle", "blue")
+    td = _td({"blue": [(5, 5), (-1, -1)], "red": [(12, 5), (20, 20)]})
+    a = _act(policy, td)
+    assert small.moves[a[0]] == (2, 0) and a[1] == small.stay
+    for pos, target in [((5, 5), (6, 7)), ((5, 5), (9, 8)), ((1, 1), (1, 6)), ((20, 3), (14, 9))]:
+        td = _td({"blue": [pos], "red": [target, (26, 26)]})
+        assert _act(policy, td)[0] in _best_moves(small, pos, target, 1), (pos, target)
+    td = _td({"blue": [(5, 5)], "red": [(-1, -1)]})
+    assert _act(policy, td) == [small.stay]  # no living enemy
+    # a 2x2 predator closes the body gap to the prey's diagonal corner (out of reach)
+    pred = action_table("predator")
+    td = _td({"predator": [(10, 10)], "prey": [(13, 13)]})
+    chase = _act(ChaserPolicy("predator_prey", "predator"), td)[0]
+    assert _best_moves(pred, (10, 10), (13, 13), 1) == {chase} and pred.moves[chase] == (1, 1)
+    for prey in [(14, 12), (10, 15), (5, 6)]:
+        td = _td({"predator": [(10, 10)], "prey": [prey]})
+        chase = _act(ChaserPolicy("predator_prey", "predator"), td)[0]
+        assert chase in _best_moves(pred, (10, 10), prey, 1), prey
+
+
+def test_chaser_has_no_unstick_memory() -> None:
+    table = action_table("small")
+    policy = ChaserPolicy("battle", "red", tie_noise=0.0)
+    td = _td({"red": [(5, 5)], "blue": [(15, 5)]})
+    assert [table.moves[_act(policy, td)[0]] for _ in range(3)] == [(2, 0)] * 3
+
+
+def test_chaser_prey_flee_plain_distance() -> None:
+    prey = action_table("prey")
+    flee = ChaserPolicy("predator_prey", "prey")
+    for pos, pred in [
+        ((10, 10), (12, 10)),
+        ((1, 1), (3, 3)),
+        ((2, 12), (4, 11)),
+        ((5, 20), (3, 24)),
+    ]:
+        td = _td({"prey": [pos], "predator": [pred, (-1, -1)]})
+        assert _act(flee, td)[0] in _best_moves(prey, pos, pred, 2, flee=True), (pos, pred)
+    # the scripted prey keeps off the walls on ties, the chaser prey does not care
+    assert ScriptedPolicy("predator_prey", "prey").wall_weight > 0 == flee.wall_weight
+
+
 def test_policies_unbatched_and_batched_shapes() -> None:
     td = _td({"red": [(5, 5), (6, 6)], "blue": [(9, 9)]}, batch=False)
     out = ScriptedPolicy("battle", "red")(td)
@@ -214,6 +295,11 @@ def test_policies_unbatched_and_batched_shapes() -> None:
     assert torch.equal(a, b)
     assert isinstance(make_opponent("scripted", "battle", "blue"), ScriptedPolicy)
     assert isinstance(make_opponent("random", "battle", "blue"), RandomPolicy)
+    assert isinstance(make_opponent("chaser", "battle", "blue"), ChaserPolicy)
+    with pytest.raises(ValueError, match="chaser"):
+        make_opponent("nope", "battle", "blue")
+    with pytest.raises(ValueError, match="approach"):
+        ScriptedPolicy("battle", "red", approach="nope")
     with pytest.raises(ValueError):
         ScriptedPolicy("battle", "prey")
     assert isinstance(action_table("small"), ActionTable)
@@ -233,6 +319,8 @@ def _rounds(task: str, pol_a: str, pol_b: str, n: int, max_steps: int, seed: int
     def build(kind: str, group: str):
         if kind == "scripted":
             return ScriptedPolicy.from_env(env, group, g)
+        if kind == "chaser":
+            return ChaserPolicy.from_env(env, group, g)
         return RandomPolicy(group, env.n_actions[group], g)
 
     policy = TensorDictSequential(build(pol_a, ga), build(pol_b, gb))
@@ -267,3 +355,20 @@ def test_predator_prey_opponents_run() -> None:
     random = _rounds("predator_prey", "random", "random", n=3, max_steps=40)
     prey_left = [sum(s[1] for _, s, _ in r) for r in (scripted, random)]
     assert prey_left[0] < prey_left[1], prey_left  # scripted predators catch more prey
+
+
+@needs_env
+@pytest.mark.parametrize("task", ["battle", "battle_gathering"])
+def test_chaser_beats_random(task: str) -> None:
+    res = _rounds(task, "chaser", "random", n=10, max_steps=60)
+    assert sum(o == "a" for o, _, _ in res) >= 9, res
+    res = _rounds(task, "random", "chaser", n=4, max_steps=60, seed=1)  # other side
+    assert sum(o == "b" for o, _, _ in res) >= 4, res
+
+
+@needs_env
+def test_chaser_predators_catch_more_than_random() -> None:
+    chaser = _rounds("predator_prey", "chaser", "random", n=3, max_steps=40)
+    random = _rounds("predator_prey", "random", "random", n=3, max_steps=40)
+    prey_left = [sum(s[1] for _, s, _ in r) for r in (chaser, random)]
+    assert prey_left[0] < prey_left[1], prey_left

@@ -1,6 +1,7 @@
 """Evaluation: win rules, statistics and ratings, fixed opponents and result plots.
 
-``stats`` and ``actions`` need only numpy; ``opponents`` needs torch/tensordict and
+``stats`` and ``actions`` need only numpy; ``opponents`` (the random / chaser / scripted
+ladder) and ``attacks`` (attack accuracy and reach use) need torch/tensordict and
 ``plots`` matplotlib, both imported here too. ``runs`` (load a trained run), ``faceoff``
 (rounds between two sides), ``tournament`` (round-robin + ratings) and ``report``
 (Markdown over a folder of runs) build on them; see README "Evaluation".
@@ -18,8 +19,16 @@ from .actions import (
     attack_offsets,
     move_offsets,
 )
+from .attacks import AttackCounts, AttackSpec, attack_counts, attack_rates, attack_specs
 from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
-from .opponents import TASK_GROUPS, RandomPolicy, ScriptedPolicy, make_opponent
+from .opponents import (
+    OPPONENTS,
+    TASK_GROUPS,
+    ChaserPolicy,
+    RandomPolicy,
+    ScriptedPolicy,
+    make_opponent,
+)
 from .plots import plot_faceoff_bars, plot_radius_ablation, plot_training_curves
 from .runs import LoadedRun, RunError, find_run_dirs, load_run
 from .stats import (
@@ -54,12 +63,16 @@ __all__ = [
     "load_run",
     "round_robin",
     "ELO_SCALE",
+    "OPPONENTS",
     "PREDATOR_ATTACKS",
     "PREY_MOVES",
     "SMALL_ATTACKS",
     "SMALL_MOVES",
     "TASK_GROUPS",
     "ActionTable",
+    "AttackCounts",
+    "AttackSpec",
+    "ChaserPolicy",
     "Outcome",
     "OutcomeSummary",
     "PredatorPreyRule",
@@ -67,7 +80,10 @@ __all__ = [
     "RatingInterval",
     "ScriptedPolicy",
     "action_table",
+    "attack_counts",
     "attack_offsets",
+    "attack_rates",
+    "attack_specs",
     "battle_winner",
     "bootstrap_ratings",
     "bradley_terry",

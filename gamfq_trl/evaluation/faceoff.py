@@ -54,7 +54,7 @@ class FaceoffResult:
 
     Attributes:
         side1, side2: display labels; ``algo1``/``algo2`` their algorithm names and
-            ``path1``/``path2`` their run dirs (``None`` for random/scripted).
+            ``path1``/``path2`` their run dirs (``None`` for fixed opponents).
         task: task name; ``rule``: predator-prey rule (``None`` for battle tasks).
         rounds: rounds played; ``seed``, ``num_envs``, ``which``: how they were played.
         env_options: the ``make_env`` options of the face-off env.
@@ -309,12 +309,13 @@ def faceoff(
     """Play ``rounds`` greedy rounds between ``side1`` and ``side2``, swapping sides halfway.
 
     Sides are :class:`LoadedRun` objects or what :func:`load_run` accepts (a run dir,
-    ``"random"``, ``"scripted"``). The first ``rounds // 2`` rounds have side 1 as group A,
-    the rest side 2. ``task`` is needed only when both sides are fixed opponents;
+    ``"random"``, ``"chaser"``, ``"scripted"``). The first ``rounds // 2`` rounds have side
+    1 as group A, the rest side 2. ``task`` is needed only when both sides are fixed opponents;
     ``task_options`` override the env options (e.g. ``{"max_steps": 100}``) on top of the
     runs' own (:func:`eval_env_options`). Per-round records hold, besides the
     :func:`play_rounds` fields, ``round``, ``half``, ``side1_group``, ``side1_result``
-    (``win``/``draw``/``loss``), and ``side1_/side2_`` ``reward`` and ``survivors``.
+    (``win``/``draw``/``loss``), and ``side1_/side2_`` ``reward``, ``survivors``,
+    ``attacks``, ``hits`` and ``reach``.
     """
     from gamfq_trl.envs import make_env
 

@@ -1,8 +1,13 @@
 """Fixed opponents as TensorDict policies over the env contract (docs/data_layout.md).
 
-Both read the group tensors ``(g, "position")`` (int64 ``[B, n, 2]`` grid ``(x, y)``, -1 when
-dead) and ``(g, "mask")`` (bool ``[B, n]``) and write ``(group, "action")`` (int64
-``[B, n]``). Any leading batch shape works (``[]`` or ``[B]``).
+A ladder of three, weakest first: :class:`RandomPolicy`, :class:`ChaserPolicy` (attack an
+adjacent enemy, else step towards the nearest; prey step away from the nearest predator)
+and :class:`ScriptedPolicy` (the chaser plus a look-ahead to the attack cells, unsticking
+and wall-aware fleeing). :func:`make_opponent` builds them by name (:data:`OPPONENTS`).
+
+The scripted ones read the group tensors ``(g, "position")`` (int64 ``[B, n, 2]`` grid
+``(x, y)``, -1 when dead) and ``(g, "mask")`` (bool ``[B, n]``) and write
+``(group, "action")`` (int64 ``[B, n]``). Any leading batch shape works (``[]`` or ``[B]``).
 
 >>> policy = ScriptedPolicy("battle", "red")          # doctest: +SKIP
 >>> td = policy(td)                                    # doctest: +SKIP
@@ -18,9 +23,20 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from .actions import ActionTable, action_table, attack_offsets, move_offsets
+from .actions import ActionTable, action_table
+from .attacks import covered_attack_cells, env_action_table
 
-__all__ = ["TASK_GROUPS", "RandomPolicy", "ScriptedPolicy", "make_opponent"]
+__all__ = [
+    "OPPONENTS",
+    "TASK_GROUPS",
+    "ChaserPolicy",
+    "RandomPolicy",
+    "ScriptedPolicy",
+    "make_opponent",
+]
+
+OPPONENTS = ("random", "chaser", "scripted")
+"""Names of the fixed opponents, weakest first."""
 
 TASK_GROUPS: dict[str, tuple[str, str]] = {
     "battle": ("red", "blue"),
@@ -71,6 +87,14 @@ def _block_distance(anchor: torch.Tensor, width: int, point: torch.Tensor) -> to
     return gap.norm(dim=-1)
 
 
+def _block_gap(a: torch.Tensor, wa: int, b: torch.Tensor, wb: int) -> torch.Tensor:
+    """Euclidean gap between the ``wa``-block at ``a`` and the ``wb``-block at ``b`` (zero
+    when they touch or overlap). Shapes broadcast; the last dim is ``(x, y)``."""
+    lo, elo = a.float(), b.float()
+    sep = torch.clamp(elo - (lo + wa - 1), min=0) + torch.clamp(lo - (elo + wb - 1), min=0)
+    return sep.norm(dim=-1)
+
+
 def _overlap(a: torch.Tensor, wa: int, b: torch.Tensor, wb: int) -> torch.Tensor:
     """Whether the ``wa``-block at ``a`` and the ``wb``-block at ``b`` share a cell."""
     return ((a <= b + (wb - 1)) & (b <= a + (wa - 1))).all(dim=-1)
@@ -81,11 +105,13 @@ class ScriptedPolicy(TensorDictModuleBase):
 
     * Battle tasks (``battle``, ``battle_gathering``): attack an enemy on one of the attack
       cells if any (the first in action order), else take the move that brings the nearest
-      enemy closest to one of the attack cells.
+      enemy closest to one of the attack cells (``approach="reach"``; with
+      ``approach="body"`` the move that brings the bodies closest).
     * ``predator_prey``, group ``predator``: the same against prey, with the 2x2 predator's
       attack cells (relative to its anchor).
     * ``predator_prey``, group ``prey``: take the move that maximises the distance to the
-      closest predator (ties go to the move furthest from the walls).
+      closest predator (ties go to the move furthest from the walls, weighted by
+      ``wall_weight``; 0 drops the wall term).
 
     Moves that leave the playable interior ``1 .. map_size - 2`` or land on the target are
     never chosen; remaining ties are broken at random (``generator``) when ``tie_noise > 0``.
@@ -114,8 +140,12 @@ class ScriptedPolicy(TensorDictModuleBase):
         table: ActionTable | None = None,
         enemy_width: int | None = None,
         unstick: bool = True,
+        approach: str = "reach",
+        wall_weight: float = 0.01,
     ) -> None:
         super().__init__()
+        if approach not in ("reach", "body"):
+            raise ValueError(f"approach must be 'reach' or 'body', got {approach!r}")
         if task not in TASK_GROUPS:
             raise ValueError(f"unknown task {task!r}; expected one of {list(TASK_GROUPS)}")
         groups = TASK_GROUPS[task]
@@ -134,6 +164,8 @@ class ScriptedPolicy(TensorDictModuleBase):
         self.generator = generator
         self.tie_noise = float(tie_noise)
         self.unstick = bool(unstick)
+        self.approach = approach
+        self.wall_weight = float(wall_weight)
         self._prev: tuple[torch.Tensor, torch.Tensor] | None = None
         self.register_buffer("_moves", torch.tensor(self.table.moves, dtype=torch.int64))
         attacks = torch.tensor(self.table.attacks, dtype=torch.int64).reshape(-1, 2)
@@ -152,33 +184,14 @@ class ScriptedPolicy(TensorDictModuleBase):
     ) -> ScriptedPolicy:
         """Build for ``group`` of a ``gamfq_trl.envs.make_env`` env, reading its task options
         (map size, agent sizes, speeds, attack ranges) and checking the action count."""
-        task = env.task
-        name = task.name
-        sizes = task.agent_sizes()
-        if name == "predator_prey":
-            if group == "predator":
-                speed = task.predator_speed
-                attack = task.predator_attack_range
-            else:
-                speed, attack = task.prey_speed, 0.0
-        else:
-            speed, attack = task.speed, task.attack_range
-        width = int(sizes[group])
-        table = ActionTable(move_offsets(speed), attack_offsets(attack, width), width)
-        n_actions = int(env.n_actions[group])
-        if table.n_actions != n_actions:
-            raise ValueError(
-                f"action table of {group!r} has {table.n_actions} actions, env has {n_actions}"
-            )
-        groups = TASK_GROUPS[name]
-        enemy = groups[1] if group == groups[0] else groups[0]
+        table, _, enemy_width = env_action_table(env, group)
         return cls(
-            name,
+            env.task.name,
             group,
-            map_size=task.map_size,
+            map_size=env.task.map_size,
             generator=generator,
             table=table,
-            enemy_width=int(sizes[enemy]),
+            enemy_width=enemy_width,
             **kwargs,
         )
 
@@ -207,27 +220,20 @@ class ScriptedPolicy(TensorDictModuleBase):
         has_attacks = attacks.shape[0] > 0
         if has_attacks:
             # attack if an enemy's body covers an attack cell
-            cells = pos[:, :, None, :] + attacks[None, None]  # [B, n, na, 2]
-            on_cell = _block_distance(epos[:, None, None], we, cells[:, :, :, None]) == 0
-            hit = (on_cell & emask[:, None, None, :]).any(-1)  # [B, n, na]
+            hit = covered_attack_cells(pos, attacks, epos, emask, we)  # [B, n, na]
             can_hit = hit.any(-1)
             attack = self.table.attack_base + hit.float().argmax(-1)
         # otherwise move towards the nearest enemy
-        lo = pos[:, :, None, :].float()
-        elo = epos[:, None, :, :].float()
-        sep = torch.clamp(elo - (lo + w - 1), min=0) + torch.clamp(lo - (elo + we - 1), min=0)
-        dist = sep.norm(dim=-1).masked_fill(~emask[:, None, :], float("inf"))  # [B, n, m]
+        dist = _block_gap(pos[:, :, None, :], w, epos[:, None, :, :], we)  # [B, n, m]
+        dist = dist.masked_fill(~emask[:, None, :], float("inf"))
         idx = dist.argmin(-1)[..., None, None].expand(-1, -1, 1, 2)
         target = epos[:, None].expand(-1, pos.shape[1], -1, -1).gather(2, idx)  # [B,n,1,2]
         new = pos[:, :, None, :] + moves[None, None]  # [B, n, nm, 2]
-        if has_attacks:
+        if has_attacks and self.approach == "reach":
             reach = new[:, :, :, None, :] + attacks[None, None, None]  # [B, n, nm, na, 2]
             gap = _block_distance(target[:, :, :, None], we, reach).amin(-1)  # [B, n, nm]
         else:
-            nlo, tlo = new.float(), target.float()
-            gap = (
-                torch.clamp(tlo - (nlo + w - 1), min=0) + torch.clamp(nlo - (tlo + we - 1), min=0)
-            ).norm(dim=-1)
+            gap = _block_gap(new, w, target, we)  # [B, n, nm]
         blocked = _overlap(new, w, target, we)
         score = gap + self._noise(gap.shape, gap.device)
         score = score.masked_fill(blocked | ~self._in_bounds(new), float("inf"))
@@ -270,7 +276,7 @@ class ScriptedPolicy(TensorDictModuleBase):
         dist = _block_distance(epos[:, None, None, :, :], self.enemy_width, new[:, :, :, None, :])
         dist = dist.masked_fill(~emask[:, None, None, :], float("inf")).amin(-1)  # [B, n, nm]
         wall = torch.minimum(new - 1, (self.map_size - 2) - new).amin(-1).clamp(max=3).float()
-        score = dist + 0.01 * wall + self._noise(dist.shape, dist.device)
+        score = dist + self.wall_weight * wall + self._noise(dist.shape, dist.device)
         score = score.masked_fill((dist == 0) | ~self._in_bounds(new), -float("inf"))
         return score.argmax(-1)
 
@@ -300,6 +306,44 @@ class ScriptedPolicy(TensorDictModuleBase):
         return tensordict
 
 
+class ChaserPolicy(ScriptedPolicy):
+    """A plain chasing team, the rung between :class:`RandomPolicy` and
+    :class:`ScriptedPolicy`.
+
+    Attackers (battle agents, predators) attack an enemy covering one of their attack cells
+    (the first in action order), else take the move that minimises the body-to-body distance
+    to the nearest enemy: no look-ahead to the attack cells, no unsticking memory. Prey take
+    the move that maximises the distance to the closest predator, with no wall term. Moves
+    out of the playable interior or onto the target are never chosen, as for
+    :class:`ScriptedPolicy`, whose other arguments it takes.
+
+    >>> policy = ChaserPolicy("battle", "red")             # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        task: str,
+        group: str,
+        map_size: int = 28,
+        generator: torch.Generator | None = None,
+        tie_noise: float = 1e-3,
+        table: ActionTable | None = None,
+        enemy_width: int | None = None,
+    ) -> None:
+        super().__init__(
+            task,
+            group,
+            map_size=map_size,
+            generator=generator,
+            tie_noise=tie_noise,
+            table=table,
+            enemy_width=enemy_width,
+            unstick=False,
+            approach="body",
+            wall_weight=0.0,
+        )
+
+
 def make_opponent(
     kind: str,
     task: str,
@@ -308,9 +352,11 @@ def make_opponent(
     n_actions: int = 21,
     generator: torch.Generator | None = None,
 ) -> TensorDictModuleBase:
-    """Build a fixed opponent by name: ``"random"`` or ``"scripted"``."""
+    """Build a fixed opponent by name: ``"random"``, ``"chaser"`` or ``"scripted"``."""
     if kind == "random":
         return RandomPolicy(group, n_actions, generator)
+    if kind == "chaser":
+        return ChaserPolicy(task, group, map_size=map_size, generator=generator)
     if kind == "scripted":
         return ScriptedPolicy(task, group, map_size=map_size, generator=generator)
-    raise ValueError(f"unknown opponent {kind!r}; use 'random' or 'scripted'")
+    raise ValueError(f"unknown opponent {kind!r}; use one of {list(OPPONENTS)}")

@@ -4,7 +4,7 @@
 writes one Markdown file with: a table of the runs, training curves per task (team reward
 per episode, averaged over seeds, with a least-squares line per algorithm), face-off bars
 from any face-off JSONs found in the folder (optionally playing a quick face-off of each
-run against ``random``/``scripted`` first), a radius ablation figure when runs of a task
+run against ``random``/``chaser``/``scripted`` first), a radius ablation figure when runs of a task
 differ in ``env.radius``, and the round-robin tables found in the folder.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 
 from .faceoff import FaceoffResult, faceoff, load_faceoff_json
 from .plots import plot_faceoff_bars, plot_radius_ablation, plot_training_curves
-from .runs import find_run_dirs
+from .runs import FIXED_OPPONENTS, find_run_dirs
 from .stats import wilson_interval
 
 __all__ = ["RunInfo", "build_report", "collect_runs", "final_reward"]
@@ -181,7 +181,7 @@ def _ablation_rows(
     one, else the final team reward; mean and standard error over seeds."""
     vs_fixed: dict[str, tuple[int, int, str]] = {}
     for _, f in faceoffs:
-        if f.path1 and f.algo2 in ("scripted", "random"):
+        if f.path1 and f.algo2 in FIXED_OPPONENTS:
             s = f.summary()
             vs_fixed[str(Path(f.path1).resolve())] = (s["wins"], s["rounds"], f.algo2)
     use_wins = all(str(Path(r["path"]).resolve()) in vs_fixed for r in runs)

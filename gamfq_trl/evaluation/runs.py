@@ -2,7 +2,7 @@
 
 A *run directory* is what ``scripts/train.py`` writes: ``checkpoints/{final,last,best}.pt``
 and ``episodes.jsonl``. Its checkpoint holds the full resolved config, from which the
-agents are rebuilt. ``"random"`` and ``"scripted"`` stand for the fixed opponents of
+agents are rebuilt. ``"random"``, ``"chaser"`` and ``"scripted"`` stand for the fixed opponents of
 :mod:`gamfq_trl.evaluation.opponents`.
 
 >>> side = load_run("random")          # doctest: +SKIP
@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from .opponents import TASK_GROUPS, RandomPolicy, ScriptedPolicy
+from .opponents import OPPONENTS, TASK_GROUPS, ChaserPolicy, RandomPolicy, ScriptedPolicy
 
 __all__ = [
     "CHECKPOINT_NAMES",
@@ -30,7 +30,7 @@ __all__ = [
     "load_run",
 ]
 
-FIXED_OPPONENTS = ("random", "scripted")
+FIXED_OPPONENTS = OPPONENTS
 """Names accepted in place of a run path."""
 CHECKPOINT_NAMES = ("final", "best", "last")
 """Checkpoint files a run may hold (``checkpoints/<name>.pt``)."""
@@ -48,8 +48,8 @@ class LoadedRun:
 
     Attributes:
         path: the run directory (``None`` for a fixed opponent).
-        label: a short display name (``algo/seedN/dirname`` or ``random``/``scripted``).
-        algo: algorithm name (``gamfq``, ``mfq``, ...) or ``random``/``scripted``.
+        label: a short display name (``algo/seedN/dirname`` or the opponent's name).
+        algo: algorithm name (``gamfq``, ``mfq``, ...) or ``random``/``chaser``/``scripted``.
         task: task name, ``None`` for a fixed opponent (it plays any task).
         config: the full resolved training config (``{}`` for a fixed opponent).
         agents: group -> ``GroupAgent`` with loaded networks (empty for a fixed opponent).
@@ -68,7 +68,7 @@ class LoadedRun:
 
     @property
     def is_fixed(self) -> bool:
-        """Whether this is a fixed opponent (random/scripted) rather than a trained run."""
+        """Whether this is a fixed opponent (random/chaser/scripted) rather than a trained run."""
         return self.path is None
 
     @property
@@ -85,10 +85,13 @@ class LoadedRun:
 
         A trained run returns its group network's policy (value network + selector; pass it
         through ``set_interaction_type("deterministic")`` for greedy play); a fixed opponent
-        returns a fresh :class:`RandomPolicy` / :class:`ScriptedPolicy` built from ``env``.
+        returns a fresh :class:`RandomPolicy` / :class:`ChaserPolicy` / :class:`ScriptedPolicy`
+        built from ``env``.
         """
         if self.algo == "random":
             return RandomPolicy(group, int(env.n_actions[group]), generator), []
+        if self.algo == "chaser":
+            return ChaserPolicy.from_env(env, group, generator=generator), []
         if self.algo == "scripted":
             return ScriptedPolicy.from_env(env, group, generator=generator), []
         agent = self.agents[group]
@@ -107,7 +110,8 @@ def _resolve_checkpoint(path: Path, which: str) -> Path:
         return path
     if not path.exists():
         raise RunError(
-            f"{path}: no such run directory (expected a training run dir, 'random' or 'scripted')"
+            f"{path}: no such run directory (expected a training run dir or one of "
+            f"{', '.join(FIXED_OPPONENTS)})"
         )
     if not path.is_dir():
         raise RunError(f"{path}: not a directory (expected a training run dir with checkpoints/)")
@@ -126,7 +130,7 @@ def _resolve_checkpoint(path: Path, which: str) -> Path:
 def load_run(path: str | Path, which: str = "final") -> LoadedRun:
     """Load a run directory's ``checkpoints/<which>.pt`` and rebuild its agents.
 
-    ``path`` may also be a ``.pt`` file, or ``"random"`` / ``"scripted"`` for a fixed
+    ``path`` may also be a ``.pt`` file, or ``"random"`` / ``"chaser"`` / ``"scripted"`` for a fixed
     opponent. Every failure raises :class:`RunError` with one line naming the path and what
     was expected: missing or non-directory path, no checkpoints, an unreadable or foreign
     checkpoint, a checkpoint without a config, or networks that do not fit the config.

@@ -45,6 +45,7 @@ ALGO_NAMES = {
     "iql": "IQL",
     "gamfq_random_gate": "GAMFQ(random gate)",
     "random": "Random",
+    "chaser": "Chaser",
     "scripted": "Scripted",
 }
 """Display names of the algorithms, as the paper writes them."""
@@ -299,7 +300,7 @@ def round_robin(
     progress: bool = True,
     save_dir: str | Path | None = None,
 ) -> Tournament:
-    """Every pair of ``entries`` (run dirs, ``random``, ``scripted``) plays a face-off.
+    """Every pair of ``entries`` (run dirs, ``random``, ``chaser``, ``scripted``) plays a face-off.
 
     All runs are loaded (and checked to share a task) before any round is played. With
     ``save_dir``, each match is also written as ``<save_dir>/faceoff_<i>_<j>.json`` and an

@@ -27,7 +27,8 @@ class TrainConfig:
         eval_every: episodes between evaluations against fixed opponents (0: never); the
             best evaluation score keeps ``checkpoints/best.pt``.
         eval_rounds: greedy rounds per opponent per evaluation (half on each side).
-        eval_opponents: fixed opponents to evaluate against (``random``, ``scripted``).
+        eval_opponents: fixed opponents to evaluate against (``random``, ``chaser``,
+            ``scripted``).
         eval_num_envs: worlds played in parallel during evaluation.
         opponent_pool: past snapshots kept per group as self-play opponents (0: off).
         pool_every: episodes between snapshots.
@@ -49,7 +50,7 @@ class TrainConfig:
     threads: int = 0
     eval_every: int = 25
     eval_rounds: int = 20
-    eval_opponents: list[str] = field(default_factory=lambda: ["random", "scripted"])
+    eval_opponents: list[str] = field(default_factory=lambda: ["random", "chaser", "scripted"])
     eval_num_envs: int = 10
     opponent_pool: int = 0
     pool_every: int = 20

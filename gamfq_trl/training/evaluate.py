@@ -1,5 +1,5 @@
 """Periodic evaluation during training: greedy face-offs of the current networks against
-fixed opponents (random, scripted), both sides, with Wilson intervals."""
+fixed opponents (random, chaser, scripted), both sides, with Wilson intervals."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from gamfq_trl.algorithms import GroupAgent
+from gamfq_trl.evaluation.opponents import OPPONENTS
 
-FIXED_OPPONENTS = ("random", "scripted")
+FIXED_OPPONENTS = OPPONENTS
+"""Opponent names allowed in ``train.eval_opponents``."""
 
 
 def evaluate_against_fixed(
