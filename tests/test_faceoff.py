@@ -93,6 +93,52 @@ def test_random_vs_scripted() -> None:
     s = res.summary()
     assert s["losses"] >= 8, s  # scripted (side 2) wins nearly every round
     assert s["side2_mean_survivors"] > s["side1_mean_survivors"]
+    assert s["side2_attack_accuracy"] > s["side1_attack_accuracy"]
+    assert s["side2_reach_use"] == 1.0  # scripted attacks whenever an enemy is in reach
+    assert "attack accuracy" in res.format_summary()
+
+
+def test_chaser_attacks_only_and_always_within_reach(tmp_path: Path) -> None:
+    res = faceoff(
+        "chaser",
+        "random",
+        task="battle",
+        task_options={"max_steps": 40},
+        rounds=4,
+        num_envs=2,
+        progress=False,
+    )
+    s = res.summary()
+    assert s["wins"] == 4, s
+    assert s["side1_attack_accuracy"] == s["side1_reach_use"] == 1.0
+    assert all(r["side1_hits"] == r["side1_attacks"] > 0 for r in res.records)
+    assert all(r["side2_hits"] <= r["side2_attacks"] for r in res.records)
+    # a face-off JSON written before the attack counts loads with the rates undefined
+    path = res.to_json(tmp_path / "old.json")
+    old = json.loads(path.read_text())
+    for r in old["records"]:
+        for k in [k for k in r if k.endswith(("attacks", "hits", "reach"))]:
+            del r[k]
+    path.write_text(json.dumps(old))
+    back = load_faceoff_json(path).summary()
+    assert back["side1_attack_accuracy"] is None and back["side2_reach_use"] is None
+
+
+def test_predator_prey_rates_skip_prey() -> None:
+    res = faceoff(
+        "chaser",
+        "scripted",
+        task="predator_prey",
+        task_options={"max_steps": 20},
+        rounds=2,
+        num_envs=1,
+        progress=False,
+    )
+    for r in res.records:
+        prey = "side1" if r["side1_group"] == "prey" else "side2"
+        assert r[f"{prey}_attacks"] == r[f"{prey}_reach"] == 0
+    s = res.summary()
+    assert s["side1_attack_accuracy"] == 1.0  # the chaser's predators, in half 1
 
 
 def test_bad_inputs_one_line_errors(runs: dict[str, Path], tmp_path: Path) -> None:

@@ -23,10 +23,16 @@ def test_evaluation_runs_inside_training_and_best_is_kept(tmp_path):
     train(cfg, tmp_path / "run")
     records = read_episode_log(tmp_path / "run" / "episodes.jsonl")
     for rec in records:
-        for opp in ("random", "scripted"):
+        for opp in ("random", "chaser", "scripted"):  # the default ladder
             low, rate, high = (rec[f"eval/{opp}/{k}"] for k in ("win_low", "win_rate", "win_high"))
             assert 0.0 <= low <= rate <= high <= 1.0
             assert -4 <= rec[f"eval/{opp}/margin"] <= 4
+            for key in ("attack_accuracy", "reach_use"):  # left out when undefined
+                assert 0.0 <= rec.get(f"eval/{opp}/{key}", 0.0) <= 1.0
+        for g in ("red", "blue"):  # per-episode attack diagnostics of training
+            assert rec[f"{g}/attack_hits"] <= min(rec[f"{g}/attacks"], rec[f"{g}/reach_steps"])
+            if rec[f"{g}/attacks"]:
+                assert rec[f"{g}/attack_accuracy"] == rec[f"{g}/attack_hits"] / rec[f"{g}/attacks"]
     best = read_checkpoint(tmp_path / "run" / "checkpoints" / "best.pt")
     scores = [r["eval/score"] for r in records]
     assert best["counters"]["best_score"] == pytest.approx(max(scores))

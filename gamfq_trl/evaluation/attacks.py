@@ -55,9 +55,11 @@ def covered_attack_cells(
     ``pos`` int ``[..., n, 2]`` agent anchors, ``attacks`` int ``[na, 2]`` attack offsets,
     ``epos`` int ``[..., m, 2]`` enemy anchors, ``emask`` bool ``[..., m]`` living enemies.
     """
-    cells = pos[..., :, None, None, :] + attacks[:, None, :]  # [..., n, na, 1, 2]
-    lo = epos[..., None, None, :, :]  # [..., 1, 1, m, 2]
-    inside = ((cells >= lo) & (cells <= lo + (enemy_width - 1))).all(-1)  # [..., n, na, m]
+    cells = pos[..., :, None, :] + attacks  # [..., n, na, 2]
+    cx, cy = cells[..., 0, None], cells[..., 1, None]  # [..., n, na, 1]
+    ex, ey = epos[..., None, None, :, 0], epos[..., None, None, :, 1]  # [..., 1, 1, m]
+    hi = enemy_width - 1
+    inside = (cx >= ex) & (cx <= ex + hi) & (cy >= ey) & (cy <= ey + hi)  # [..., n, na, m]
     return (inside & emask[..., None, None, :]).any(-1)
 
 

@@ -7,6 +7,11 @@ same sequence of starting maps (a paired design). Rounds are batched over ``num_
 worlds of one env; each world's round is its first episode (later episodes of a world that
 finished early are played out and ignored until the slowest world of the batch is done).
 
+Each round also counts, per side, its attack actions, the hits among them and the agent-steps
+with an enemy within reach (:mod:`gamfq_trl.evaluation.attacks`); the summary pools them into
+``side1/side2`` ``attack_accuracy`` and ``reach_use`` (``None`` for a side that never had an
+attack, e.g. prey in both halves).
+
 Winner per round by :func:`gamfq_trl.evaluation.stats.winner`: battle tasks, more survivors
 wins, ties broken by team reward; predator-prey, by default ``rule="fraction"`` (surviving
 fractions compared). That differs from ``stats``' default (``"survivors"``, the reference
@@ -30,6 +35,7 @@ import torch
 from tensordict.nn import TensorDictSequential, set_interaction_type
 from tqdm.auto import tqdm
 
+from .attacks import ATTACK_KEYS, attack_counts, attack_rates, attack_specs
 from .runs import LoadedRun, check_same_task, eval_env_options, load_run
 from .stats import PredatorPreyRule, summarize_outcomes, wilson_interval, winner
 
@@ -46,6 +52,8 @@ DEFAULT_PP_RULE: PredatorPreyRule = "fraction"
 """Predator-prey winner rule used by face-offs unless told otherwise (see module doc)."""
 
 SIDE_OUTCOME = {("a", 1): "win", ("b", 1): "loss", ("a", 2): "loss", ("b", 2): "win"}
+COUNT_KEYS = ("attacks", "hits", "reach")
+"""Per-round attack counts of each side (see :class:`.attacks.AttackCounts`)."""
 
 
 @dataclass
@@ -82,7 +90,8 @@ class FaceoffResult:
         return [{"win": "a", "loss": "b", "draw": "draw"}[r["side1_result"]] for r in rs]
 
     def summary(self) -> dict[str, Any]:
-        """Wins/draws/losses of side 1, win rate + Wilson 95% CI, mean rewards/survivors."""
+        """Wins/draws/losses of side 1, win rate + Wilson 95% CI, mean rewards/survivors,
+        and each side's pooled ``attack_accuracy`` / ``reach_use`` (``None`` if undefined)."""
         s = summarize_outcomes(self.outcomes())
         out: dict[str, Any] = {
             "side1": self.side1,
@@ -101,6 +110,11 @@ class FaceoffResult:
             for side in ("side1", "side2"):
                 vals = [float(r[f"{side}_{key}"]) for r in self.records]
                 out[f"{side}_mean_{key}"] = float(np.mean(vals)) if vals else math.nan
+        for side in ("side1", "side2"):
+            totals = [sum(float(r.get(f"{side}_{k}", 0)) for r in self.records) for k in COUNT_KEYS]
+            rates = attack_rates(*totals)
+            for key in ATTACK_KEYS:
+                out[f"{side}_{key}"] = rates.get(key)
         out["mean_length"] = (
             float(np.mean([r["length"] for r in self.records])) if self.records else math.nan
         )
@@ -164,6 +178,11 @@ class FaceoffResult:
             f"{'reward':10s} {s['side1_mean_reward']:>24.2f} {s['side2_mean_reward']:>24.2f}",
             f"{'survivors':10s} {s['side1_mean_survivors']:>24.2f} "
             f"{s['side2_mean_survivors']:>24.2f}",
+            *(
+                f"{key.replace('_', ' '):10s} {_rate(s[f'side1_{key}']):>24s} "
+                f"{_rate(s[f'side2_{key}']):>24s}"
+                for key in ATTACK_KEYS
+            ),
             f"side 1 win rate {s['win_rate']:.3f} (95% Wilson CI {s['win_low']:.3f}"
             f"-{s['win_high']:.3f}); mean round length {s['mean_length']:.1f}",
         ]
@@ -174,7 +193,10 @@ class FaceoffResult:
                 f"group B; distinct games {h1['distinct_games']} and {h2['distinct_games']}"
             )
         return "\n".join(lines)
-        return "\n".join(lines)
+
+
+def _rate(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1%}"
 
 
 def _jsonable(obj: Any) -> Any:
@@ -231,14 +253,16 @@ def play_rounds(
     Works in batches of ``env.batch_size[0]`` worlds: reset, step (auto-resetting worlds
     that finish) until every world has finished its first episode, read each world's result
     at that first ``done``. Returns one dict per round: ``length``, ``reward_a``/``reward_b``
-    (team totals over the round), ``survivors_a``/``survivors_b`` and ``outcome`` (``"a"``,
-    ``"b"`` or ``"draw"`` from group A's view). ``reset_hooks`` are called before each
+    (team totals over the round), ``survivors_a``/``survivors_b``, the attack counts
+    ``attacks_a``, ``hits_a``, ``reach_a`` (and ``_b``; zeros for prey) and ``outcome``
+    (``"a"``, ``"b"`` or ``"draw"`` from group A's view). ``reset_hooks`` are called before each
     batch (e.g. ``ScriptedPolicy.reset_state``).
     """
     base = env.base_env if hasattr(env, "base_env") else env
     ga, gb = base.group_names[:2]
     n_a, n_b = int(base.n_agents[ga]), int(base.n_agents[gb])
     B = int(base.batch_size[0])
+    specs = attack_specs(base)
     records: list[dict[str, Any]] = []
     with set_interaction_type("deterministic"), torch.no_grad():
         while len(records) < n_rounds:
@@ -249,6 +273,7 @@ def play_rounds(
             reward = {g: np.zeros(B) for g in (ga, gb)}
             alive = {g: np.zeros(B, dtype=np.int64) for g in (ga, gb)}
             length = np.zeros(B, dtype=np.int64)
+            counts = {(g, k): np.zeros(B, dtype=np.int64) for g in (ga, gb) for k in COUNT_KEYS}
             while not done_once.all():
                 td = policy(td)
                 td, nxt_root = env.step_and_maybe_reset(td)
@@ -257,6 +282,9 @@ def play_rounds(
                 for g in (ga, gb):
                     r = nxt.get((g, "reward")).sum((-2, -1)).reshape(B).numpy()
                     reward[g][live] += r[live]
+                for g, spec in specs.items():
+                    for k, c in zip(COUNT_KEYS, attack_counts(td, spec), strict=True):
+                        counts[g, k][live] += c.reshape(B).numpy()[live]
                 length[live] += 1
                 done = nxt.get("done").reshape(B).numpy()
                 new = done & live
@@ -282,6 +310,11 @@ def play_rounds(
                         "reward_b": float(reward[gb][b]),
                         "survivors_a": int(alive[ga][b]),
                         "survivors_b": int(alive[gb][b]),
+                        **{
+                            f"{k}_{ab}": int(counts[g, k][b])
+                            for ab, g in (("a", ga), ("b", gb))
+                            for k in COUNT_KEYS
+                        },
                         "outcome": outcome,
                     }
                 )
@@ -349,7 +382,7 @@ def faceoff(
                 row.update(rec)
                 row["side1_result"] = "draw" if res == "draw" else SIDE_OUTCOME[(res, half)]
                 own, other = ("a", "b") if s1_is_a else ("b", "a")
-                for key in ("reward", "survivors"):
+                for key in ("reward", "survivors", *COUNT_KEYS):
                     row[f"side1_{key}"] = rec[f"{key}_{own}"]
                     row[f"side2_{key}"] = rec[f"{key}_{other}"]
                 records.append(row)

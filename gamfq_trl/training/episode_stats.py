@@ -1,4 +1,5 @@
-"""Per-episode statistics from collected batches: team rewards, kills, survivors, length."""
+"""Per-episode statistics from collected batches: team rewards, kills, survivors, length,
+attack accuracy and reach use."""
 
 from __future__ import annotations
 
@@ -9,6 +10,12 @@ from typing import Any
 import numpy as np
 from tensordict import TensorDictBase
 
+from gamfq_trl.evaluation.attacks import AttackSpec, attack_counts, attack_rates, attack_specs
+
+ATTACK_COUNT_KEYS = ("attacks", "attack_hits", "reach_steps")
+"""Per-group count keys of a record, in :class:`~gamfq_trl.evaluation.attacks.AttackCounts`
+order."""
+
 
 class EpisodeTracker:
     """Accumulates per-world team rewards across collector batches and emits one record per
@@ -16,14 +23,47 @@ class EpisodeTracker:
 
     A record holds ``length`` and, for each group ``g``: ``g/reward`` (sum over agents and
     steps), ``g/survivors`` (alive at the end), ``g/kills`` (enemies that died; with two
-    groups the other one).
+    groups the other one). For each group with an :class:`AttackSpec` in ``specs`` (not
+    prey) also ``g/attacks``, ``g/attack_hits``, ``g/reach_steps`` (counts over the episode,
+    see :func:`~gamfq_trl.evaluation.attacks.attack_counts`) and the rates
+    ``g/attack_accuracy`` and ``g/reach_use`` (left out when their denominator is zero).
     """
 
-    def __init__(self, groups: tuple[str, ...], n_agents: dict[str, int], num_envs: int):
+    def __init__(
+        self,
+        groups: tuple[str, ...],
+        n_agents: dict[str, int],
+        num_envs: int,
+        specs: dict[str, AttackSpec] | None = None,
+    ):
         self.groups = groups
         self.n_agents = n_agents
+        self.specs = dict(specs or {})
         self.reward = {g: np.zeros(num_envs) for g in groups}
+        self.counts = {g: np.zeros((num_envs, 3), dtype=np.int64) for g in self.specs}
         self.length = np.zeros(num_envs, dtype=np.int64)
+
+    @classmethod
+    def from_env(cls, env: Any) -> EpisodeTracker:
+        """A tracker for the groups, agent counts, worlds and attack tables of ``env``."""
+        return cls(env.group_names, env.n_agents, env.num_envs, attack_specs(env))
+
+    def _attack_counts(self, batch: TensorDictBase) -> dict[str, np.ndarray]:
+        """Per group with attacks: counts ``[num_envs, T, 3]`` of each step of ``batch``."""
+        out = {}
+        for g, spec in self.specs.items():
+            counts = attack_counts(batch, spec)
+            out[g] = np.stack([c.reshape(batch.shape).cpu().numpy() for c in counts], -1)
+        return out
+
+    def _attack_record(self, b: int) -> dict[str, Any]:
+        """The attack keys of world ``b``'s finished episode; resets its counters."""
+        rec: dict[str, Any] = {}
+        for g, c in self.counts.items():
+            rec.update({f"{g}/{k}": int(v) for k, v in zip(ATTACK_COUNT_KEYS, c[b], strict=True)})
+            rec.update({f"{g}/{k}": v for k, v in attack_rates(*c[b].tolist()).items()})
+            c[b] = 0
+        return rec
 
     def update(self, batch: TensorDictBase) -> list[dict[str, Any]]:
         """Consume a ``[num_envs, T]`` batch; return the records of episodes that ended."""
@@ -36,10 +76,13 @@ class EpisodeTracker:
         alive = {
             g: nxt.get((g, "mask")).sum(-1).reshape(batch.shape).cpu().numpy() for g in self.groups
         }
+        attack = self._attack_counts(batch)
         records = []
         for t in range(batch.shape[1]):
             for g in self.groups:
                 self.reward[g] += rewards[g][:, t]
+            for g, c in attack.items():
+                self.counts[g] += c[:, t]
             self.length += 1
             for b in np.flatnonzero(done[:, t]):
                 rec: dict[str, Any] = {"length": int(self.length[b])}
@@ -52,6 +95,7 @@ class EpisodeTracker:
                         sum(self.n_agents[o] - rec[f"{o}/survivors"] for o in others)
                     )
                     self.reward[g][b] = 0.0
+                rec.update(self._attack_record(b))
                 self.length[b] = 0
                 records.append(rec)
         return records

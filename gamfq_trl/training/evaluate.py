@@ -25,10 +25,13 @@ def evaluate_against_fixed(
     """Face-offs of the current agents against each fixed opponent.
 
     Returns, per opponent ``o``: ``eval/<o>/win_rate``, ``.../win_low``, ``.../win_high``
-    (Wilson 95%), ``.../margin`` (mean survivors of ours minus theirs), and ``eval/score``:
+    (Wilson 95%), ``.../margin`` (mean survivors of ours minus theirs),
+    ``.../attack_accuracy`` and ``.../reach_use`` of our team (pooled over the rounds, left
+    out when undefined: no attacks, or no enemy ever within reach), and ``eval/score``:
     the mean win rate over opponents plus 0.001 x mean margin (the tie-break), used to keep
     ``best.pt``.
     """
+    from gamfq_trl.evaluation.attacks import ATTACK_KEYS
     from gamfq_trl.evaluation.faceoff import faceoff
     from gamfq_trl.evaluation.runs import LoadedRun
 
@@ -52,6 +55,9 @@ def evaluate_against_fixed(
         out[f"eval/{opp}/win_low"] = float(s["win_low"])
         out[f"eval/{opp}/win_high"] = float(s["win_high"])
         out[f"eval/{opp}/margin"] = float(margin)
+        for key in ATTACK_KEYS:
+            if s[f"side1_{key}"] is not None:
+                out[f"eval/{opp}/{key}"] = float(s[f"side1_{key}"])
         wins.append(float(s["win_rate"]))
         margins.append(margin)
     out["eval/score"] = sum(wins) / len(wins) + 0.001 * sum(margins) / len(margins)

@@ -267,7 +267,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     )
     logger = make_logger(cfg, run_dir)
     history = EpisodeLog(run_dir / "episodes.jsonl")
-    tracker = EpisodeTracker(base_env.group_names, base_env.n_agents, num_envs)
+    tracker = EpisodeTracker.from_env(base_env)
     total, explore = int(t.episodes), max(1, int(t.exploration_episodes))
     eval_every, every = int(t.eval_every), int(t.checkpoint_every)
     last: dict[str, Any] = {}
@@ -369,6 +369,9 @@ def _postfix(
         out["loss"] = f"{rec[f'{groups[0]}/loss']:.2e}"
     if f"{groups[0]}/entropy" in rec:
         out["ent"] = f"{rec[f'{groups[0]}/entropy']:.2f}"
+    acc = [rec.get(f"{g}/attack_accuracy") for g in groups if f"{g}/attacks" in rec]
+    if acc:
+        out["acc"] = "/".join("-" if a is None else f"{a:.0%}" for a in acc)
     for key, val in eval_log.items():
         if key.endswith("/win_rate"):
             out[key.split("/")[1][:4]] = f"{val:.0%}"
