@@ -1,5 +1,5 @@
 """Periodic evaluation during training: greedy face-offs of the current networks against
-fixed opponents (random, scripted), both sides, with Wilson intervals."""
+fixed opponents (random, chaser, scripted), both sides, with Wilson intervals."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from gamfq_trl.algorithms import GroupAgent
+from gamfq_trl.evaluation.opponents import OPPONENTS
 
-FIXED_OPPONENTS = ("random", "scripted")
+FIXED_OPPONENTS = OPPONENTS
+"""Opponent names allowed in ``train.eval_opponents``."""
 
 
 def evaluate_against_fixed(
@@ -23,10 +25,13 @@ def evaluate_against_fixed(
     """Face-offs of the current agents against each fixed opponent.
 
     Returns, per opponent ``o``: ``eval/<o>/win_rate``, ``.../win_low``, ``.../win_high``
-    (Wilson 95%), ``.../margin`` (mean survivors of ours minus theirs), and ``eval/score``:
+    (Wilson 95%), ``.../margin`` (mean survivors of ours minus theirs),
+    ``.../attack_accuracy`` and ``.../reach_use`` of our team (pooled over the rounds, left
+    out when undefined: no attacks, or no enemy ever within reach), and ``eval/score``:
     the mean win rate over opponents plus 0.001 x mean margin (the tie-break), used to keep
     ``best.pt``.
     """
+    from gamfq_trl.evaluation.attacks import ATTACK_KEYS
     from gamfq_trl.evaluation.faceoff import faceoff
     from gamfq_trl.evaluation.runs import LoadedRun
 
@@ -50,6 +55,9 @@ def evaluate_against_fixed(
         out[f"eval/{opp}/win_low"] = float(s["win_low"])
         out[f"eval/{opp}/win_high"] = float(s["win_high"])
         out[f"eval/{opp}/margin"] = float(margin)
+        for key in ATTACK_KEYS:
+            if s[f"side1_{key}"] is not None:
+                out[f"eval/{opp}/{key}"] = float(s[f"side1_{key}"])
         wins.append(float(s["win_rate"]))
         margins.append(margin)
     out["eval/score"] = sum(wins) / len(wins) + 0.001 * sum(margins) / len(margins)
