@@ -1,9 +1,25 @@
-"""Hard attention: an MLP over pairs (e_j || e_i) and a straight-through Gumbel-softmax that
-gives g_ij in {0, 1} (paper section 4.1, after Eq. 14)."""
+"""Hard attention: an MLP over pairs (e_j || e_i) and a binary gate g_ij in {0, 1} sampled with
+P(keep) = sigmoid(l_1 - l_0) (paper section 4.1, after Eq. 14).
+
+Two gradient estimators (``HardAttention(estimator=...)``):
+
+* ``"straight_through"`` (the paper): a two-class straight-through Gumbel-softmax, hard 0/1
+  forward and the soft sample's gradient backward, so the TD error trains the gate through
+  the mean action. With the normalised mean ``a~ = sum_k g_k a_k / sum_k g_k`` this gradient
+  is biased towards "keep": ``d a~ / d g_k = (a_k - a~) / C``, a dropped slot is pushed
+  towards the fuller (lower-variance) mean whatever the neighbours carry, and keep-all is
+  absorbing (issue 11; measured in ``tests/test_gate_selection.py``).
+* ``"score_function"``: the hard sample carries no gradient; the module also writes
+  ``log p(g)`` per slot, and the loss adds a REINFORCE term
+  ``(l_j - b).detach() * sum_k log p(g_jk)`` with the agent's own TD error ``l_j``
+  (:class:`~gamfq_trl.objectives.MeanFieldDQNLoss`, ``gate_score_coef``). It is unbiased for
+  the gradient of the expected TD error over the gate's samples.
+"""
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict.nn import TensorDictModule
 from tensordict.nn.probabilistic import InteractionType, interaction_type
 from tensordict.utils import NestedKey
@@ -11,10 +27,13 @@ from torch import nn
 
 from gamfq_trl.modules._utils import gather_neighbors
 
+ESTIMATORS = ("straight_through", "score_function")
+
 
 class _HardAttentionNet(nn.Module):
-    def __init__(self, dim: int, hidden: int, tau: float):
+    def __init__(self, dim: int, hidden: int, tau: float, estimator: str):
         super().__init__()
+        self.estimator = estimator
         self.norm = nn.LayerNorm(2 * dim)  # the paper's "layer-normalized" pair features
         self.mlp = nn.Sequential(nn.Linear(2 * dim, hidden), nn.ReLU(), nn.Linear(hidden, 2))
         self.tau = tau
@@ -54,9 +73,10 @@ class _HardAttentionNet(nn.Module):
         hidden = torch.addcmul(bias, centred, inv_std)
         return self.mlp[2](self.mlp[1](hidden))
 
-    def forward(
-        self, feature: torch.Tensor, index: torch.Tensor, mask: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        # the pair features: the feature tensors concatenated, then neighbour index and mask
+        *features, index, mask = tensors
+        feature = features[0] if len(features) == 1 else torch.cat(features, dim=-1)
         # only the real neighbour slots are computed (on battle 30-60% of the K slots hold a
         # teammate within R); the others get gate 0 and logit 0. (nonzero syncs with the host
         # on a GPU; on the CPU this is 3x cheaper than the dense pairs.)
@@ -64,33 +84,57 @@ class _HardAttentionNet(nn.Module):
         logits = self.pair_logits(feature, index, pairs)  # [P, 2]
         diff = logits[:, 1] - logits[:, 0]
         itype = interaction_type()
-        if itype in (InteractionType.DETERMINISTIC, InteractionType.MODE):
+        deterministic = itype in (InteractionType.DETERMINISTIC, InteractionType.MODE)
+        if deterministic:
             keep = (diff > 0).to(feature.dtype)
         else:
-            # Two-class straight-through Gumbel-softmax, in its exact binary form:
-            # softmax((l + g) / tau)[1] = sigmoid((l1 - l0 + g1 - g0) / tau) and g1 - g0 of two
-            # Gumbel(0, 1) draws is Logistic(0, 1). Forward: the hard 0/1 sample; backward:
-            # the gradient of the soft one (what F.gumbel_softmax(hard=True) does, without its
-            # slow softmax over a last dim of size 2).
+            # Two-class Gumbel-softmax, in its exact binary form: softmax((l + g) / tau)[1] =
+            # sigmoid((l1 - l0 + g1 - g0) / tau) and g1 - g0 of two Gumbel(0, 1) draws is
+            # Logistic(0, 1), so the hard sample is Bernoulli(sigmoid(l1 - l0)) for any tau.
             u = torch.rand_like(diff).clamp_(1e-6, 1.0 - 1e-6)
-            soft = torch.sigmoid((diff + torch.log(u) - torch.log1p(-u)) / self.tau)
-            keep = (soft > 0.5).to(soft.dtype) - soft.detach() + soft
-        full = keep.new_zeros(2, mask.numel())
-        full = full.index_copy(1, pairs, torch.stack([keep, diff]))
-        return full[0].reshape(mask.shape), full[1].reshape(mask.shape)
+            noisy = diff + torch.log(u) - torch.log1p(-u)
+            if self.estimator == "straight_through":
+                # forward the hard 0/1 sample, backward the soft one's gradient (what
+                # F.gumbel_softmax(hard=True) does, without its slow softmax over 2 classes)
+                soft = torch.sigmoid(noisy / self.tau)
+                keep = (soft > 0.5).to(soft.dtype) - soft.detach() + soft
+            else:
+                keep = (noisy > 0).to(diff.dtype)
+        rows = [keep, diff]
+        if self.estimator == "score_function":
+            # log p(g) = log sigmoid(+-diff): the REINFORCE term's handle on the gate MLP
+            rows.append(F.logsigmoid(torch.where(keep > 0.5, diff, -diff)))
+        full = keep.new_zeros(len(rows), mask.numel()).index_copy(1, pairs, torch.stack(rows))
+        return tuple(row.reshape(mask.shape) for row in full)
 
 
 class HardAttention(TensorDictModule):
     """Select the neighbours that matter: ``g_ij = GumbelSoftmax(MLP(LN(e_j || e_i)))``.
 
-    Sampling uses the Gumbel-softmax with a straight-through estimator (hard 0/1 forward, soft
-    gradient), so the Q error trains this MLP and the GAT below it. Under
-    ``set_interaction_type("deterministic")`` (evaluation) the gate is the argmax, without
-    noise. Masked (absent or dead) neighbour slots are never selected.
+    The gate is sampled with P(keep) = ``sigmoid(gate_logit)``. With
+    ``estimator="straight_through"`` (the paper) the Gumbel-softmax's soft gradient trains this
+    MLP and the GAT below it through the mean action; with ``"score_function"`` the sample
+    carries no gradient and the module also writes ``(group, "gate_log_prob")`` (``log p`` of
+    the sampled value per slot, 0 at masked slots) for the loss's REINFORCE term (see the
+    module docstring for why). Under ``set_interaction_type("deterministic")`` (evaluation)
+    the gate is the argmax, without noise. Masked (absent or dead) neighbour slots are never
+    selected.
 
-    Reads ``(group, "node_feature")``, ``(group, "neighbor_index")``,
-    ``(group, "neighbor_mask")``; writes ``(group, "gate")`` ``[*B, n, K]`` (float 0/1) and
-    ``(group, "gate_logit")`` ``[*B, n, K]`` (keep minus drop logit).
+    Reads the pair features ``feature_keys`` (default ``[(group, "node_feature")]``; several
+    keys are concatenated, e.g. the GAT feature and the agent's own message, so that the gate
+    can tell neighbours apart whose GAT features are the same mixture of one neighbourhood),
+    ``(group, "neighbor_index")``, ``(group, "neighbor_mask")``; writes ``(group, "gate")``
+    ``[*B, n, K]`` (float 0/1), ``(group, "gate_logit")`` ``[*B, n, K]`` (keep minus drop logit, 0 at masked slots) and,
+    for the score function, ``(group, "gate_log_prob")`` ``[*B, n, K]``.
+
+    Args:
+        dim: width of the pair features (the sum over ``feature_keys``).
+        hidden: width of the pair MLP.
+        tau: Gumbel-softmax temperature; it only scales the straight-through gradient (the
+            hard sample is Bernoulli(sigmoid(logit)) for any ``tau``).
+        estimator: ``"straight_through"`` or ``"score_function"``.
+        group: the agent group of the default keys.
+        feature_keys: the keys concatenated into the pair features.
 
     Example:
         >>> import torch
@@ -110,13 +154,21 @@ class HardAttention(TensorDictModule):
         hidden: int = 64,
         *,
         tau: float = 1.0,
+        estimator: str = "straight_through",
         group: str = "agents",
+        feature_keys: list[NestedKey] | None = None,
         in_keys: list[NestedKey] | None = None,
         out_keys: list[NestedKey] | None = None,
     ) -> None:
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"HardAttention estimator={estimator!r} is not one of {ESTIMATORS}")
+        default_out = [(group, "gate"), (group, "gate_logit")]
+        if estimator == "score_function":
+            default_out.append((group, "gate_log_prob"))
         super().__init__(
-            _HardAttentionNet(dim, hidden, tau),
+            _HardAttentionNet(dim, hidden, tau, estimator),
             in_keys=in_keys
-            or [(group, "node_feature"), (group, "neighbor_index"), (group, "neighbor_mask")],
-            out_keys=out_keys or [(group, "gate"), (group, "gate_logit")],
+            or list(feature_keys or [(group, "node_feature")])
+            + [(group, "neighbor_index"), (group, "neighbor_mask")],
+            out_keys=out_keys or default_out,
         )
