@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
@@ -41,6 +43,19 @@ class MeanFieldDQNLoss(GroupLoss):
     Agents are masked with the alive mask of the step they acted in (``(group, "mask")``);
     the death transition is kept as a real terminal transition.
 
+    Gate terms (GAMFQ's hard attention, ``algo.gate``; README "GAMFQ's gate"), each returned
+    as its own ``loss_*`` entry, which the training loop adds to ``loss``:
+
+    * ``gate_prior_coef > 0``: ``loss_gate_prior = c mean KL(Bernoulli(pi) || Bernoulli(p))``
+      over the real neighbour slots of the alive agents, ``pi = sigmoid(gate_logit)``,
+      ``p = gate_prior``: a budget that makes keeping a neighbour cost something, so only
+      neighbours that lower the TD error stay.
+    * ``gate_score_coef > 0``: ``loss_gate_score = c mean_j A_j sum_k log p(g_jk)``, the
+      REINFORCE (score-function) gradient of the expected TD error over the gate's samples,
+      with ``A_j`` the agent's own TD loss minus the batch mean, divided by the batch std
+      (detached), and ``log p(g_jk)`` the ``gate_log_prob`` written by
+      ``HardAttention(estimator="score_function")``.
+
     Args:
         q_network: a TensorDictModule writing ``action_value`` ``[*B, n, A]``.
         gamma: discount (0.95 in the paper).
@@ -51,6 +66,9 @@ class MeanFieldDQNLoss(GroupLoss):
             actions, as in :class:`~gamfq_trl.modules.BoltzmannActionSelector`.
         reward_scale: rewards are multiplied by this (kill rewards of 200 are large).
         delay_value: keep a target network (default ``True``).
+        gate_prior_coef: weight of the KL budget on the gate (0: off).
+        gate_prior: the budget's keep probability ``p`` in ``(0, 1)``.
+        gate_score_coef: weight of the score-function term (0: off).
         group: sets the default keys to ``(group, ...)``.
 
     Example:
@@ -89,6 +107,10 @@ class MeanFieldDQNLoss(GroupLoss):
             terminated: ``[*B, n, 1]`` read under ``"next"``.
             mask: ``[*B, n]`` alive when acting; masks the loss.
             priority: where the per-agent squared TD error is written.
+            gate_logit: ``[*B, n, K]`` keep minus drop logit (for ``gate_prior_coef``).
+            gate_log_prob: ``[*B, n, K]`` log-probability of the sampled gate (for
+                ``gate_score_coef``).
+            neighbor_mask: ``[*B, n, K]`` real neighbour slots (for ``gate_prior_coef``).
         """
 
         action_value: NestedKey = ("agents", "action_value")
@@ -97,6 +119,9 @@ class MeanFieldDQNLoss(GroupLoss):
         terminated: NestedKey = ("agents", "terminated")
         mask: NestedKey = ("agents", "mask")
         priority: NestedKey = ("agents", "td_error")
+        gate_logit: NestedKey = ("agents", "gate_logit")
+        gate_log_prob: NestedKey = ("agents", "gate_log_prob")
+        neighbor_mask: NestedKey = ("agents", "neighbor_mask")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -116,6 +141,9 @@ class MeanFieldDQNLoss(GroupLoss):
         reward_scale: float = 1.0,
         relative_temperature: bool = True,
         delay_value: bool = True,
+        gate_prior_coef: float = 0.0,
+        gate_prior: float = 0.1,
+        gate_score_coef: float = 0.0,
         group: str | None = None,
     ) -> None:
         super().__init__()
@@ -125,7 +153,14 @@ class MeanFieldDQNLoss(GroupLoss):
             raise ValueError(f"gamma={gamma} must be in [0, 1]")
         if loss_function not in ("smooth_l1", "l2", "l1"):
             raise ValueError(f"loss_function={loss_function!r} must be smooth_l1, l2 or l1")
+        if not 0.0 < gate_prior < 1.0:
+            raise ValueError(f"gate_prior={gate_prior} must be in (0, 1)")
+        if gate_prior_coef < 0 or gate_score_coef < 0:
+            raise ValueError("gate_prior_coef and gate_score_coef must be >= 0")
         self.delay_value = delay_value
+        self.gate_prior_coef = gate_prior_coef
+        self.gate_prior = gate_prior
+        self.gate_score_coef = gate_score_coef
         self.convert_to_functional(q_network, "q_network", create_target_params=delay_value)
         self.gamma = gamma
         self.loss_function = loss_function
@@ -142,8 +177,10 @@ class MeanFieldDQNLoss(GroupLoss):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        """Return ``{"loss", "mean_q", "target_mean"}`` for a batch of env steps."""
-        q = self._q_values(tensordict, self.q_network_params)
+        """Return ``{"loss", "mean_q", "target_mean"}`` (plus ``loss_gate_*`` when the gate
+        terms are on) for a batch of env steps."""
+        out = self._run_network(tensordict, self.q_network_params)
+        q = out.get(self.tensor_keys.action_value)
         action = tensordict.get(self.tensor_keys.action)
         chosen = q.gather(-1, action.unsqueeze(-1))  # [*B, n, 1]
         next_td = tensordict.get("next")
@@ -166,14 +203,40 @@ class MeanFieldDQNLoss(GroupLoss):
         tensordict.set(
             self.tensor_keys.priority, (chosen - target).detach().pow(2) * mask, inplace=True
         )
-        loss = distance_loss(chosen, target, self.loss_function)
-        loss = self._reduce_loss(loss, mask=mask.expand_as(loss), reduction="mean")
+        per_agent = distance_loss(chosen, target, self.loss_function)  # [*B, n, 1]
+        loss = self._reduce_loss(per_agent, mask=mask.expand_as(per_agent), reduction="mean")
         denom = mask.sum().clamp_min(1)
-        return TensorDict(
-            {
-                "loss": loss,
-                "mean_q": (chosen.detach() * mask).sum() / denom,
-                "target_mean": (target * mask).sum() / denom,
-            },
-            [],
+        result = {
+            "loss": loss,
+            "mean_q": (chosen.detach() * mask).sum() / denom,
+            "target_mean": (target * mask).sum() / denom,
+        }
+        if self.gate_prior_coef > 0:
+            result["loss_gate_prior"] = self.gate_prior_coef * self._gate_prior(out, mask)
+        if self.gate_score_coef > 0:
+            result["loss_gate_score"] = self.gate_score_coef * self._gate_score(
+                out, per_agent.detach(), mask, denom
+            )
+        return TensorDict(result, [])
+
+    def _gate_prior(self, out: TensorDictBase, mask: torch.Tensor) -> torch.Tensor:
+        """Mean ``KL(Bernoulli(sigmoid(logit)) || Bernoulli(p))`` over the real slots."""
+        logit = out.get(self.tensor_keys.gate_logit)
+        slots = out.get(self.tensor_keys.neighbor_mask) & mask
+        log_keep, log_drop = F.logsigmoid(logit), F.logsigmoid(-logit)
+        p = self.gate_prior
+        kl = log_keep.exp() * (log_keep - math.log(p)) + log_drop.exp() * (
+            log_drop - math.log1p(-p)
         )
+        return (kl * slots).sum() / slots.sum().clamp_min(1)
+
+    def _gate_score(
+        self, out: TensorDictBase, per_agent: torch.Tensor, mask: torch.Tensor, denom: torch.Tensor
+    ) -> torch.Tensor:
+        """REINFORCE surrogate: mean over alive agents of the normalised TD loss times the
+        log-probability of the agent's sampled gate."""
+        log_prob = out.get(self.tensor_keys.gate_log_prob).sum(-1, keepdim=True)  # [*B, n, 1]
+        mean = (per_agent * mask).sum() / denom
+        std = (((per_agent - mean) * mask).pow(2).sum() / denom).sqrt()
+        advantage = (per_agent - mean) / (std + 1e-8)
+        return (advantage * log_prob * mask).sum() / denom
