@@ -16,3 +16,9 @@ reward_scale: 0.01
 gat_hidden: 64
 gat_heads: 4
 gumbel_tau: 1.0
+gate: score_budget       # how the hard attention is trained: paper (straight-through Gumbel on the
+                         # GAT features, drifts to keep-all) | straight_through | budget | score |
+                         # score_budget (REINFORCE on the TD error + KL budget); README "GAMFQ's gate"
+gate_budget: 0.1         # the budget's keep probability p in KL(Bernoulli(pi) || Bernoulli(p))
+gate_budget_coef: 0.1    # weight of the budget term (loss_gate_prior)
+gate_score_coef: 1.0     # weight of the REINFORCE term (loss_gate_score)

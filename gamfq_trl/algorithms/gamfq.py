@@ -1,17 +1,58 @@
 """GAMFQ (the paper): the mean action of the neighbours a learned hard attention keeps.
 
-Trunk (Eq. 10) -> message (Eq. 11) -> GAT scheduler (Eq. 13-14) -> Gumbel hard attention
+Trunk (Eq. 10) -> message (Eq. 11) -> GAT scheduler (Eq. 13-14) -> hard attention
 -> gated mean action (Eq. 15) -> Q head (Eq. 16), trained end to end by the TD error.
+
+How the hard attention is trained is ``algo.gate`` (:data:`GATES`, README "GAMFQ's gate"):
+
+* ``paper``: the paper's straight-through Gumbel-softmax on the GAT features
+  ``MLP(LN(e_j || e_i))``. It drifts to keeping every neighbour, on pure noise too: the
+  straight-through gradient of the normalised mean is biased towards "keep", and GAT features
+  ``e_i`` of neighbours that share a neighbourhood are nearly the same mixture, so the gate
+  cannot tell them apart (``tests/test_gate_selection.py``, issue 11).
+* the others read the pair features ``(e_j || m_j) || (e_i || m_i)`` (GAT feature and own
+  message), and differ in the estimator and in a KL budget ``KL(Bernoulli(pi) ||
+  Bernoulli(p))`` on the keep probability: ``straight_through``, ``budget``
+  (straight-through + budget), ``score`` (REINFORCE on the agent's TD error) and
+  ``score_budget`` (REINFORCE + budget, the default: the only one that keeps the informative
+  neighbours, drops the noise ones, and drops neighbours whose actions are all noise).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
+
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
 
 from gamfq_trl.algorithms.base import GroupAgent, QAlgorithmConfig, prev_action_keys
 from gamfq_trl.algorithms.mean_field_q import build_q_agent
 from gamfq_trl.modules import GATScheduler, HardAttention, MeanActionAggregator, MessageEncoder
+
+
+class Gate(NamedTuple):
+    """How one ``algo.gate`` option trains the hard attention.
+
+    Attributes:
+        estimator: ``HardAttention`` estimator (``straight_through`` or ``score_function``).
+        own_message: the pair features also hold each agent's own message.
+        budget: add the KL budget term to the loss.
+    """
+
+    estimator: str
+    own_message: bool
+    budget: bool
+
+
+GATES: dict[str, Gate] = {
+    "paper": Gate("straight_through", own_message=False, budget=False),
+    "straight_through": Gate("straight_through", own_message=True, budget=False),
+    "budget": Gate("straight_through", own_message=True, budget=True),
+    "score": Gate("score_function", own_message=True, budget=False),
+    "score_budget": Gate("score_function", own_message=True, budget=True),
+}
+"""The ``algo.gate`` options (README "GAMFQ's gate" has their measured keep-fractions)."""
 
 
 @dataclass
@@ -21,12 +62,56 @@ class GAMFQConfig(QAlgorithmConfig):
     Attributes:
         gat_hidden: GAT width (64 in the paper).
         gat_heads: attention heads (4 in the authors' code).
-        gumbel_tau: Gumbel-softmax temperature of the hard attention.
+        gumbel_tau: Gumbel-softmax temperature of the straight-through gates (it only scales
+            their gradient).
+        gate: how the hard attention is trained, one of :data:`GATES`.
+        gate_budget: the budget's keep probability ``p``.
+        gate_budget_coef: weight of the budget's KL term.
+        gate_score_coef: weight of the score-function term.
     """
 
     gat_hidden: int = 64
     gat_heads: int = 4
     gumbel_tau: float = 1.0
+    gate: str = "score_budget"
+    gate_budget: float = 0.1
+    gate_budget_coef: float = 0.1
+    gate_score_coef: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.gate not in GATES:
+            raise ValueError(f"unknown algo.gate {self.gate!r}; allowed: {', '.join(GATES)}")
+
+
+def gate_modules(
+    group: str, cfg: GAMFQConfig, prev_keys: list[NestedKey] | None = None
+) -> list[TensorDictModuleBase]:
+    """Message -> GAT -> hard attention -> gated mean action, from ``(group, "hidden")``."""
+    gate = GATES[cfg.gate]
+    features = [(group, "node_feature")] + ([(group, "message")] if gate.own_message else [])
+    return [
+        MessageEncoder(cfg.hidden, cfg.gat_hidden, group=group),
+        GATScheduler(cfg.gat_hidden, cfg.gat_hidden, cfg.gat_heads, group=group),
+        HardAttention(
+            cfg.gat_hidden * len(features),
+            cfg.gat_hidden,
+            tau=cfg.gumbel_tau,
+            estimator=gate.estimator,
+            group=group,
+            feature_keys=features,
+        ),
+        MeanActionAggregator(group=group, prev_action_keys=prev_keys, gate_key=(group, "gate")),
+    ]
+
+
+def gate_loss_options(cfg: GAMFQConfig) -> dict[str, float]:
+    """The :class:`~gamfq_trl.objectives.MeanFieldDQNLoss` gate options for ``cfg.gate``."""
+    gate = GATES[cfg.gate]
+    return {
+        "gate_prior": cfg.gate_budget,
+        "gate_prior_coef": cfg.gate_budget_coef if gate.budget else 0.0,
+        "gate_score_coef": cfg.gate_score_coef if gate.estimator == "score_function" else 0.0,
+    }
 
 
 def build(env: Any, group: str, cfg: GAMFQConfig) -> GroupAgent:
@@ -36,15 +121,14 @@ def build(env: Any, group: str, cfg: GAMFQConfig) -> GroupAgent:
             "algo=gamfq passes messages between teammates: it needs env.neighborhood=team, "
             f"got {env.neighborhood!r}"
         )
-    modules = [
-        MessageEncoder(cfg.hidden, cfg.gat_hidden, group=group),
-        GATScheduler(cfg.gat_hidden, cfg.gat_hidden, cfg.gat_heads, group=group),
-        HardAttention(cfg.gat_hidden, cfg.gat_hidden, tau=cfg.gumbel_tau, group=group),
-        MeanActionAggregator(
-            group=group, prev_action_keys=prev_action_keys(env, group), gate_key=(group, "gate")
-        ),
-    ]
-    return build_q_agent(env, group, cfg, modules, stats_keys={"keep_fraction": (group, "gate")})
+    return build_q_agent(
+        env,
+        group,
+        cfg,
+        gate_modules(group, cfg, prev_action_keys(env, group)),
+        stats_keys={"keep_fraction": (group, "gate")},
+        loss_options=gate_loss_options(cfg),
+    )
 
 
 CONFIG = GAMFQConfig

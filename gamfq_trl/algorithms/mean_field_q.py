@@ -26,8 +26,10 @@ def build_q_agent(
     *,
     use_mean_action: bool = True,
     stats_keys: dict[str, Any] | None = None,
+    loss_options: dict[str, Any] | None = None,
 ) -> GroupAgent:
-    """Compose ``trunk + mean_action_modules + QHead`` with a :class:`MeanFieldDQNLoss`."""
+    """Compose ``trunk + mean_action_modules + QHead`` with a :class:`MeanFieldDQNLoss`
+    (``loss_options``: extra keyword arguments of the loss, e.g. GAMFQ's gate terms)."""
     trunk, state_key, primers = build_trunk(env, group, cfg)
     for mod in mean_action_modules:
         if hasattr(mod, "make_primer"):
@@ -51,6 +53,7 @@ def build_q_agent(
         temperature=cfg.temperature_start,
         reward_scale=cfg.reward_scale,
         group=group,
+        **(loss_options or {}),
     )
     agent = GroupAgent(
         group=group,
