@@ -55,16 +55,21 @@ def time_acting(p: dict, steps: int) -> float:
         return time.perf_counter() - t0
 
 
+def loss_sum(terms: dict) -> torch.Tensor:
+    """What the training loop minimises: the sum of the ``loss*`` entries."""
+    return sum(v for k, v in terms.items() if k.startswith("loss"))
+
+
 def time_update(p: dict, batch_size: int, updates: int) -> float:
     """Seconds for one mini-batch update of every group (mean over ``updates``)."""
     flat = p["data"].reshape(-1)
     total = 0.0
     for agent in p["agents"].values():
         sample = flat[:batch_size].select(*agent.loss.in_keys, strict=False)
-        agent.loss(sample)["loss"].backward()  # warm-up
+        loss_sum(agent.loss(sample)).backward()  # warm-up
         t0 = time.perf_counter()
         for _ in range(updates):
-            loss = agent.loss(sample)["loss"]
+            loss = loss_sum(agent.loss(sample))
             agent.optimizer.zero_grad()
             loss.backward()
             agent.optimizer.step()
