@@ -6,10 +6,11 @@ Trunk (Eq. 10) -> message (Eq. 11) -> GAT scheduler (Eq. 13-14) -> hard attentio
 How the hard attention is trained is ``algo.gate`` (:data:`GATES`, README "GAMFQ's gate"):
 
 * ``paper``: the paper's straight-through Gumbel-softmax on the GAT features
-  ``MLP(LN(e_j || e_i))``. It drifts to keeping every neighbour, on pure noise too: the
-  straight-through gradient of the normalised mean is biased towards "keep", and GAT features
-  ``e_i`` of neighbours that share a neighbourhood are nearly the same mixture, so the gate
-  cannot tell them apart (``tests/test_gate_selection.py``, issue 11).
+  ``MLP(LN(e_j || e_i))``. It keeps neighbours whose actions are pure noise (0.5 -> 0.76-1.00
+  on the control task): the straight-through gradient of the normalised mean is biased
+  towards "keep" (``tests/test_gate_selection.py``, issue 11). GAT features ``e_i`` of
+  neighbours that share a neighbourhood are also similar mixtures, which makes them hard to
+  tell apart; the other gates add each agent's own message ``m_i`` to the pair features.
 * the others read the pair features ``(e_j || m_j) || (e_i || m_i)`` (GAT feature and own
   message), and differ in the estimator and in a KL budget ``KL(Bernoulli(pi) ||
   Bernoulli(p))`` on the keep probability: ``straight_through``, ``budget``
