@@ -577,3 +577,36 @@ def test_env_output_matches_numpy_reference(task, opts):
         td = _mdp(env, td)
     if task == "predator_prey":
         assert deaths > 0
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_world_state_round_trip_continues_exactly(task):
+    """get_world_state mid-episode (worlds out of phase after partial resets), restored into a
+    fresh env built with another seed: the rest of the rollout is identical."""
+    kw = dict(num_envs=2, max_steps=15, view_grid=task == "battle")
+    env = make_env(task, seed=5, **kw)
+    acts = _random_actions(env, 50, seed=1)
+    td = env.reset()
+    for i, a in enumerate(acts[:23]):  # worlds end at step 15; world 1 reset below at 19
+        for g, v in a.items():
+            td[g, "action"] = v
+        _, td = env.step_and_maybe_reset(td)
+        if i == 18:
+            td = env.reset(td.set("_reset", torch.tensor([[False], [True]])))
+    state = env.get_world_state()
+    carry = td.clone()
+    other = make_env(task, seed=99, **kw)
+    other.reset()
+    other.set_world_state(state)
+    ta, tb = td, carry
+    for a in acts[23:]:
+        for g, v in a.items():
+            ta[g, "action"] = v
+            tb[g, "action"] = v.clone()
+        oa, ta = env.step_and_maybe_reset(ta)
+        ob, tb = other.step_and_maybe_reset(tb)
+        assert (oa == ob).all()
+    assert all(
+        (v == other.get_world_state()["arrays"][k]).all()
+        for k, v in env.get_world_state()["arrays"].items()
+    )

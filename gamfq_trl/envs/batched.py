@@ -12,6 +12,7 @@ time.
 
 from __future__ import annotations
 
+import copy
 import ctypes
 from typing import Any
 
@@ -33,6 +34,8 @@ __all__ = ["MAgentBatchedEnv", "make_env", "OWN_FEATURES", "SLOT_FEATURES"]
 OWN_FEATURES = ("hp", "x", "y")
 #: names of the columns of each of the K neighbour slots that follow
 SLOT_FEATURES = ("present", "teammate", "enemy", "food", "hp", "dx", "dy")
+#: this env's per-world state arrays (besides the slot tables and views)
+_WORLD_ARRAYS = ("_pos", "_alive", "_hp", "_prev", "_last_rew", "_t")
 _ROOT_SKIP = frozenset({"next", "done", "terminated", "truncated", "_reset"})
 _GROUP_SKIP = frozenset({"done", "terminated", "truncated", "_reset", "reward"})
 _FLOAT_P, _INT_P, _BOOL_P = (
@@ -133,6 +136,10 @@ class MAgentBatchedEnv(EnvBase):
         }
         self.obs_dim = dict.fromkeys(self.group_names, 4 + A_max + len(SLOT_FEATURES) * self._K)
         self._rngs: list[np.random.Generator] = []
+        # per world: its generator's state before the last reset and the engine-order actions
+        # since (what get_world_state needs to rebuild the engine, which cannot be saved)
+        self._reset_rng: list[dict | None] = [None] * B
+        self._history: list[list[list[np.ndarray | None]]] = [[] for _ in range(B)]
         self._set_seed(seed)
         self._alloc_state()
         self._games = [w.game for w in self._worlds]
@@ -210,6 +217,8 @@ class MAgentBatchedEnv(EnvBase):
 
     def _reset_world(self, b: int) -> None:
         w, rng = self._worlds[b], self._rngs[b]
+        self._reset_rng[b] = rng.bit_generator.state
+        self._history[b] = []
         w.set_seed(int(rng.integers(2**31 - 1)))
         w.reset()
         handles = w.get_handles()
@@ -287,11 +296,14 @@ class MAgentBatchedEnv(EnvBase):
         lib, done_ref = _LIB, self._done_ref
         for b in range(B):
             game, io_b, cols_b, act_b = self._games[b], self._io[b], self._cols[b], act[b]
+            step_acts: list[np.ndarray | None] = [None] * G
             for i in range(G):
                 io, cols = io_b[i], cols_b[i]
                 if len(cols):
                     np.take(act_b, cols, out=io.act[: len(cols)])  # casts to int32
                     lib.env_set_action(game, io.handle, io.act_p)
+                    step_acts[i] = io.act[: len(cols)].copy()
+            self._history[b].append(step_acts)
             lib.env_step(game, done_ref)
             # read rewards and alive flags before clear_dead, or the death step is lost
             for i, io in enumerate(io_b):
@@ -455,6 +467,72 @@ class MAgentBatchedEnv(EnvBase):
         if not hasattr(self, "_renderers"):
             self._renderers: dict[int, Any] = {}
         return render_world(self._worlds[world], self.task.map_size, self._renderers, world)
+
+    def get_world_state(self) -> dict[str, Any]:
+        """Everything the worlds' future depends on, as plain arrays (for checkpoints).
+
+        MAgent2 cannot serialise an engine, so each world is stored as its generator's state
+        before its last reset plus the engine-order actions since; :meth:`set_world_state`
+        resets from that state and replays the actions (the engine is deterministic given
+        its seed and actions), then restores this env's own arrays.
+        """
+        return copy.deepcopy(
+            {
+                "num_envs": self.num_envs,
+                "seed": self._seed,
+                "rng": [r.bit_generator.state for r in self._rngs],
+                "reset_rng": self._reset_rng,
+                "history": self._history,
+                "arrays": {k: getattr(self, k) for k in _WORLD_ARRAYS},
+                "cols": self._cols,
+                "lut": self._lut,
+                "views": self._views,
+            }
+        )
+
+    def set_world_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`get_world_state`'s output; the next step continues exactly as the
+        saved env would have. Raises ``ValueError`` when the replay does not reproduce the
+        saved positions (another MAgent2 build or task config)."""
+        if state["num_envs"] != self.num_envs:
+            raise ValueError(
+                f"world state has num_envs={state['num_envs']}, this env {self.num_envs}"
+            )
+        state = copy.deepcopy(state)
+        for b in range(self.num_envs):
+            if state["reset_rng"][b] is None:
+                continue
+            self._rngs[b].bit_generator.state = state["reset_rng"][b]
+            self._reset_world(b)
+            self._replay(b, state["history"][b])
+        self._seed = state["seed"]
+        for r, s in zip(self._rngs, state["rng"]):
+            r.bit_generator.state = s
+        self._reset_rng, self._history = state["reset_rng"], state["history"]
+        for k, v in state["arrays"].items():
+            getattr(self, k)[...] = v
+        self._cols, self._lut = state["cols"], state["lut"]
+        for g, v in state["views"].items():
+            self._views[g][...] = v
+        for b in range(self.num_envs):
+            w = self._worlds[b]
+            for h, cols in zip(w.get_handles(), self._cols[b]):
+                if len(cols) and not (w.get_pos(h) == self._pos[b, cols]).all():
+                    raise ValueError(
+                        f"world {b}: replaying the saved actions did not reproduce the saved "
+                        "positions (different MAgent2 build or task?)"
+                    )
+
+    def _replay(self, b: int, history: list[list[np.ndarray | None]]) -> None:
+        """Step world ``b``'s engine through ``history`` (engine-order actions per group)."""
+        game, io_b = self._games[b], self._io[b]
+        for step_acts in history:
+            for io, acts in zip(io_b, step_acts):
+                if acts is not None:
+                    io.act[: len(acts)] = acts
+                    _LIB.env_set_action(game, io.handle, io.act_p)
+            _LIB.env_step(game, self._done_ref)
+            _LIB.gridworld_clear_dead(game)
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Copies of the raw per-world state: positions, alive, hp, step counter."""
