@@ -22,10 +22,17 @@ register_configs()
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> None:
     from gamfq_trl.training import train
+    from gamfq_trl.training.run_state import TrainingInterrupted
 
     try:
         train(cfg, HydraConfig.get().runtime.output_dir)
-    except (ValueError, FileNotFoundError, FloatingPointError) as err:
+    except TrainingInterrupted as stop:  # SIGTERM / SIGINT: a checkpoint was saved
+        print(stop, file=sys.stderr)
+        sys.exit(128 + stop.signum)
+    except KeyboardInterrupt:  # a second signal: no new checkpoint
+        print("interrupted: stopped at once, the last good checkpoint is kept", file=sys.stderr)
+        sys.exit(130)
+    except (ValueError, OSError, FloatingPointError) as err:  # OSError: FileNotFoundError...
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
 

@@ -1,8 +1,19 @@
-"""Checkpoints: networks, target networks, optimizers, counters, RNG and the config."""
+"""Checkpoints: networks, target networks, optimizers, counters, RNG and the config; the
+``last.pt`` of a run also holds its run state (replay buffers, worlds, collector, ...; see
+:mod:`gamfq_trl.training.run_state`) so that a resumed run continues exactly.
+
+Writes are atomic and durable: the state goes to ``<name>.tmp``, is fsynced, and only then
+renamed over ``<name>``; with ``keep_previous`` the replaced file stays as ``<stem>.prev.pt``
+(a hard link, so ``<name>`` never disappears). A failed write (full disk, ...) removes its
+temporary file and leaves both files as they were.
+"""
 
 from __future__ import annotations
 
 import os
+import random
+import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -14,18 +25,44 @@ from gamfq_trl.algorithms import GroupAgent
 CHECKPOINT_DIR = "checkpoints"
 
 
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written; the previous one is untouched."""
+
+
+def previous_path(path: str | Path) -> Path:
+    """Where :func:`save_checkpoint` keeps the checkpoint that ``path`` replaced."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+def rng_state() -> dict[str, Any]:
+    """The global RNG states: python, numpy, torch (and CUDA when it is initialised)."""
+    state = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
 def save_checkpoint(
     path: str | Path,
     agents: dict[str, GroupAgent],
     counters: dict[str, Any],
     config: dict,
     extra: dict[str, Any] | None = None,
+    keep_previous: bool = False,
 ) -> Path:
-    """Write a checkpoint atomically (a crash mid-write never corrupts the previous one).
+    """Write a checkpoint atomically (a crash or a failed write mid-way never corrupts the
+    previous one); with ``keep_previous`` the replaced checkpoint stays at
+    :func:`previous_path`.
 
-    ``extra`` entries (e.g. the opponent pool) are stored at the top level."""
+    ``extra`` entries (e.g. the opponent pool, the run state) are stored at the top level.
+    Raises :class:`CheckpointWriteError` (an ``OSError``) with a one-line message when the
+    file cannot be written."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {
         "format": 1,
         "config": config,
@@ -37,13 +74,60 @@ def save_checkpoint(
             }
             for g, a in agents.items()
         },
-        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+        "rng": rng_state(),
         **(extra or {}),
     }
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    write_atomic(state, path, keep_previous)
     return path
+
+
+def write_atomic(obj: Any, path: Path, keep_previous: bool = False) -> None:
+    """``torch.save`` ``obj`` to ``path`` via a fsynced temporary file and a rename."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        if keep_previous and path.exists():
+            _keep_previous(path)
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise CheckpointWriteError(
+            err.errno,
+            f"could not write checkpoint {path} ({err.strerror or err}); "
+            "the previous checkpoint is kept",
+        ) from err
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _keep_previous(path: Path) -> None:
+    prev = previous_path(path)
+    prev_tmp = prev.with_name(prev.name + ".tmp")
+    prev_tmp.unlink(missing_ok=True)
+    try:
+        os.link(path, prev_tmp)  # `path` stays in place until the caller's rename
+    except OSError:  # no hard links on this file system
+        shutil.copyfile(path, prev_tmp)
+    os.replace(prev_tmp, prev)
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some file systems refuse
+        pass
+    finally:
+        os.close(fd)
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -60,6 +144,26 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return state
 
 
+def read_last_checkpoint(ckpt_dir: str | Path) -> tuple[dict[str, Any], Path]:
+    """The state of ``<ckpt_dir>/last.pt``, or of ``last.prev.pt`` (with a one-line warning on
+    stderr) when ``last.pt`` is missing or unreadable; returns the state and the file read.
+
+    Raises the one-line error about ``last.pt`` when neither can be read."""
+    last = Path(ckpt_dir) / "last.pt"
+    try:
+        return read_checkpoint(last), last
+    except (FileNotFoundError, ValueError) as err:
+        prev = previous_path(last)
+        if not prev.is_file():
+            raise
+        try:
+            state = read_checkpoint(prev)
+        except ValueError:
+            raise err from None
+        print(f"warning: {err}; resuming from {prev} instead", file=sys.stderr)
+        return state, prev
+
+
 def load_agents(state: dict[str, Any], agents: dict[str, GroupAgent], optimizers: bool = True):
     """Restore networks (and optimizers) of ``agents`` from a checkpoint dict."""
     missing = sorted(set(agents) - set(state["groups"]))
@@ -73,6 +177,11 @@ def load_agents(state: dict[str, Any], agents: dict[str, GroupAgent], optimizers
 
 
 def restore_rng(state: dict[str, Any]) -> None:
-    """Restore torch and numpy RNG states saved by :func:`save_checkpoint`."""
-    torch.set_rng_state(state["rng"]["torch"])
-    np.random.set_state(state["rng"]["numpy"])
+    """Restore the RNG states saved by :func:`save_checkpoint` (python and CUDA when saved)."""
+    rng = state["rng"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    if "python" in rng:
+        random.setstate(rng["python"])
+    if "cuda" in rng and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(rng["cuda"])

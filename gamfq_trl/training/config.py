@@ -22,7 +22,10 @@ class TrainConfig:
         warmup_steps: world steps collected before the first update.
         exploration_episodes: episodes over which exploration decays to its end value.
         checkpoint_every: episodes between checkpoints (0: only at the end).
-        resume: a run directory to continue (its checkpoints/last.pt).
+        resume: a run directory to continue (its checkpoints/last.pt, or last.prev.pt when
+            last.pt is missing or unreadable); rows logged after the checkpoint are dropped.
+        checkpoint_buffer: store the replay buffers in last.pt (needed for an exact resume;
+            without them a resumed run refills its buffers from empty).
         threads: torch CPU threads (0 keeps torch's default).
         eval_every: episodes between evaluations against fixed opponents (0: never); the
             best evaluation score keeps ``checkpoints/best.pt``.
@@ -46,6 +49,7 @@ class TrainConfig:
     exploration_episodes: int = 30
     checkpoint_every: int = 50
     resume: str | None = None
+    checkpoint_buffer: bool = True
     threads: int = 0
     eval_every: int = 25
     eval_rounds: int = 20

@@ -26,7 +26,7 @@ from gamfq_trl.envs import make_env
 from gamfq_trl.training.checkpoint import (
     CHECKPOINT_DIR,
     load_agents,
-    read_checkpoint,
+    read_last_checkpoint,
     restore_rng,
     save_checkpoint,
 )
@@ -34,6 +34,13 @@ from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
 from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
+from gamfq_trl.training.run_state import (
+    StopSignals,
+    TrainingInterrupted,
+    capture_run_state,
+    restore_run_state,
+    trim_logs,
+)
 from gamfq_trl.training.sharing import share_network, swap_groups
 
 
@@ -197,7 +204,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     resume_state = None
     if cfg.train.resume:
         run_dir = Path(cfg.train.resume)
-        resume_state = read_checkpoint(run_dir / CHECKPOINT_DIR / "last.pt")
+        resume_state, _ = read_last_checkpoint(run_dir / CHECKPOINT_DIR)
         saved = resume_state["config"]
         for key in ("env", "algo"):
             if saved[key] != OmegaConf.to_container(cfg[key], resolve=True):
@@ -235,14 +242,21 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if resume_state is not None:
         load_agents(resume_state, agents)
         counters.update(resume_state["counters"])
-        restore_rng(resume_state)
         if pool is not None and "pool" in resume_state:
             pool.load_state_dict(resume_state["pool"])
-        env.set_seed(int(cfg.seed) + 1000 * int(counters["episodes"]))
 
     def checkpoint(name: str) -> None:
-        extra = {"pool": pool.state_dict()} if pool is not None else None
-        save_checkpoint(ckpt_dir / name, agents, counters, config_dict, extra)
+        """Save ``name``; ``last.pt`` also gets the run state (call at a batch boundary)."""
+        extra: dict[str, Any] = {"pool": pool.state_dict()} if pool is not None else {}
+        if name == "last.pt":
+            loop = {"loss_log": loss_log, "eval_log": eval_log, "last": last}
+            loop["wall_time"] = time.time() - start
+            extra["run"] = capture_run_state(
+                collector, base_env, buffers, tracker, pool, acting, loop, t.checkpoint_buffer
+            )
+        save_checkpoint(
+            ckpt_dir / name, agents, counters, config_dict, extra, keep_previous=name == "last.pt"
+        )
 
     # --- one replay buffer per off-policy group: an entry is one world step of that group,
     # only the keys its loss reads (so a group can sit out batches it played as a snapshot)
@@ -265,6 +279,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         storing_device=device,
         auto_register_policy_transforms=False,
     )
+    if resume_state is not None:
+        trim_logs(run_dir, int(counters["episodes"]))  # each episode is logged once
     logger = make_logger(cfg, run_dir)
     history = EpisodeLog(run_dir / "episodes.jsonl")
     tracker = EpisodeTracker(base_env.group_names, base_env.n_agents, num_envs)
@@ -274,9 +290,21 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     loss_log: dict[str, float] = {}
     eval_log: dict[str, float] = {}
     start = time.time()
+    if resume_state is not None and "run" in resume_state:
+        loop = restore_run_state(
+            resume_state["run"], collector, base_env, buffers, tracker, pool, acting
+        )
+        loss_log, eval_log, last = loop["loss_log"], loop["eval_log"], loop["last"]
+        start -= loop["wall_time"]
+    elif resume_state is not None:  # an older checkpoint without run state: not exact
+        base_env.set_seed(int(cfg.seed) + 1000 * int(counters["episodes"]))
+        collector.reset()
+    if resume_state is not None:
+        restore_rng(resume_state)  # last: building the collector and logger drew from them
     bar = tqdm(total=total, initial=counters["episodes"], desc="episodes", dynamic_ncols=True)
     for a in agents.values():
         a.set_progress(counters["episodes"] / explore)
+    stop = StopSignals().install()  # SIGTERM / SIGINT: checkpoint at the batch end, then stop
     try:
         for batch in collector:
             if counters["episodes"] >= total:
@@ -292,7 +320,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                     buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
             loss_log = learn(learners, batch, buffers, cfg, counters) or loss_log
             stats = batch_stats(batch, agents)
-            due_eval = due_pool = False
+            due_eval = due_pool = due_checkpoint = False
             for rec in tracker.update(batch):
                 counters["episodes"] += 1
                 ep = counters["episodes"]
@@ -332,8 +360,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                             logger.log_scalar(k, v, step=ep)
                 bar.update(1)
                 bar.set_postfix(_postfix(rec, base_env.group_names, eval_log), refresh=False)
-                if every and ep % every == 0:
-                    checkpoint("last.pt")
+                due_checkpoint |= bool(every) and ep % every == 0
                 if ep >= total:
                     break
             if due_pool:
@@ -342,11 +369,20 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 pool.next_batch()
             for a in agents.values():
                 a.set_progress(counters["episodes"] / explore)
+            if due_checkpoint or stop.signum is not None:
+                checkpoint("last.pt")  # a batch boundary: the resumed run continues from here
+            if stop.signum is not None:
+                raise TrainingInterrupted(
+                    f"stopped by {stop.name} after episode {counters['episodes']}: checkpoint "
+                    f"saved to {ckpt_dir / 'last.pt'}; continue with train.resume={run_dir}",
+                    stop.signum,
+                )
+        checkpoint("last.pt")  # the end state, while the collector still holds its carrier
     finally:
+        stop.restore()
         bar.close()
         history.close()
         collector.shutdown()
-    checkpoint("last.pt")
     checkpoint("final.pt")
     if not (ckpt_dir / "best.pt").exists():
         checkpoint("best.pt")  # no evaluation ran: the final networks are the best we know

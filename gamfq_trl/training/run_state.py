@@ -1,0 +1,163 @@
+"""What a training run needs besides its networks to continue exactly after a resume, and the
+pieces of the resume itself: trimming the logs back to the checkpoint and stopping cleanly on
+SIGTERM / SIGINT.
+
+The run state is taken at a batch boundary (after a collected batch has been learned from and
+the next batch's set-up chosen), where the loop holds no other state: the collector's carrier
+(the last observation of every world, carried LSTM / Dirichlet state), the worlds
+(:meth:`~gamfq_trl.envs.batched.MAgentBatchedEnv.get_world_state`), the replay buffers, the
+episode tracker's running sums, the opponent pool's generator and current snapshot, and the
+last logged losses.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+from typing import Any
+
+from torchrl.collectors import Collector
+
+from gamfq_trl.training.episode_stats import EpisodeTracker
+from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
+
+
+class TrainingInterrupted(Exception):
+    """SIGTERM / SIGINT stopped the run after a checkpoint was saved (``signum`` says which)."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+def capture_run_state(
+    collector: Collector,
+    world_env: Any,
+    buffers: dict[str, Any],
+    tracker: EpisodeTracker,
+    pool: OpponentPool | None,
+    acting: dict[str, SwitchablePolicy],
+    loop: dict[str, Any],
+    with_buffers: bool = True,
+) -> dict[str, Any]:
+    """The run state at a batch boundary (``loop``: the loop's own variables to carry)."""
+    state: dict[str, Any] = {
+        "carrier": collector._carrier.clone(),
+        "collector": {"frames": collector._frames, "iter": collector._iter},
+        "worlds": world_env.get_world_state(),
+        "tracker": copy.deepcopy(vars(tracker)),
+        "acting": {
+            g: {"use_snapshot": p.use_snapshot, "frozen": p.frozen.state_dict()}
+            for g, p in acting.items()
+        },
+        "loop": copy.deepcopy(loop),
+        "buffers": None,
+    }
+    if with_buffers:
+        state["buffers"] = {g: b.state_dict() for g, b in buffers.items()}
+    if pool is not None:
+        state["pool"] = {"rng": pool.rng.getstate(), "opponent": pool.opponent}
+    return state
+
+
+def restore_run_state(
+    state: dict[str, Any],
+    collector: Collector,
+    world_env: Any,
+    buffers: dict[str, Any],
+    tracker: EpisodeTracker,
+    pool: OpponentPool | None,
+    acting: dict[str, SwitchablePolicy],
+) -> dict[str, Any]:
+    """Put :func:`capture_run_state`'s output back; returns its ``loop`` variables."""
+    world_env.set_world_state(state["worlds"])
+    carrier = state["carrier"]
+    if collector._carrier_has_no_device:
+        carrier.clear_device_()
+    collector._carrier = carrier
+    collector._frames = state["collector"]["frames"]
+    collector._iter = state["collector"]["iter"]
+    vars(tracker).update(copy.deepcopy(state["tracker"]))
+    for g, p in acting.items():
+        p.use_snapshot = state["acting"][g]["use_snapshot"]
+        p.frozen.load_state_dict(state["acting"][g]["frozen"])
+    if state["buffers"] is not None:
+        for g, b in buffers.items():
+            b.load_state_dict(state["buffers"][g])
+    if pool is not None and "pool" in state:
+        pool.rng.setstate(state["pool"]["rng"])
+        pool.opponent = state["pool"]["opponent"]
+    return state["loop"]
+
+
+def trim_logs(run_dir: str | Path, episode: int) -> None:
+    """Drop the rows after ``episode`` from ``episodes.jsonl`` and the CSV logger's scalars
+    (a resumed run logs them again); each file is rewritten atomically."""
+    run_dir = Path(run_dir)
+    history = run_dir / "episodes.jsonl"
+    if history.is_file():
+        _rewrite(history, lambda line: int(json.loads(line)["episode"]) <= episode)
+    for csv in run_dir.glob("logs/*/scalars/*.csv"):
+        _rewrite(csv, lambda line: int(float(line.split(",", 1)[0])) <= episode)
+
+
+def _rewrite(path: Path, keep) -> None:
+    with open(path) as f:
+        lines = f.readlines()
+    kept = []
+    for line in lines:
+        if not line.strip():
+            continue
+        try:
+            ok = keep(line)
+        except (ValueError, KeyError, json.JSONDecodeError):
+            ok = False  # a line cut by a kill mid-write
+        if not ok:
+            break  # rows are in episode order: everything after belongs to the lost tail
+        kept.append(line if line.endswith("\n") else line + "\n")
+    if len(kept) == len(lines):
+        return
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.writelines(kept)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class StopSignals:
+    """While installed, SIGTERM and SIGINT only set :attr:`signum` (the loop saves a checkpoint
+    at its next batch boundary and stops); a second signal stops at once
+    (``KeyboardInterrupt``). Outside the main thread it does nothing."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt(f"second {signal.Signals(signum).name}")
+        self.signum = signum
+
+    @property
+    def name(self) -> str:
+        """The received signal's name (``""`` while none was)."""
+        return signal.Signals(self.signum).name if self.signum is not None else ""
+
+    def install(self) -> StopSignals:
+        """Catch the signals (until :meth:`restore`); returns ``self``."""
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous = {}
