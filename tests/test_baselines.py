@@ -226,7 +226,12 @@ def test_cli_multirun_every_algo(tmp_path):
         text=True,
         timeout=300,
         cwd=ROOT,
-        env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"},
+        env={
+            "PATH": "/usr/bin:/bin",
+            "OMP_NUM_THREADS": "1",
+            "WANDB_MODE": "offline",
+            "PYTHONPATH": str(ROOT),
+        },
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     finals = sorted(sweep.glob("*/checkpoints/final.pt"))

@@ -43,6 +43,7 @@ def cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
         "MKL_NUM_THREADS": "1",
         "WANDB_MODE": "offline",
         "HOME": str(ROOT),
+        "PYTHONPATH": str(ROOT),  # this checkout's package, also from a git worktree
     }
     return subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "train.py"), *args],

@@ -101,7 +101,7 @@ def trim_logs(run_dir: str | Path, episode: int) -> None:
     history = run_dir / "episodes.jsonl"
     if history.is_file():
         _rewrite(history, lambda line: int(json.loads(line)["episode"]) <= episode)
-    for csv in run_dir.glob("logs/*/scalars/*.csv"):
+    for csv in run_dir.glob("logs/*/scalars/**/*.csv"):
         _rewrite(csv, lambda line: int(float(line.split(",", 1)[0])) <= episode)
 
 

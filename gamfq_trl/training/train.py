@@ -369,7 +369,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 pool.next_batch()
             for a in agents.values():
                 a.set_progress(counters["episodes"] / explore)
-            if due_checkpoint or stop.signum is not None:
+            done = counters["episodes"] >= total
+            if due_checkpoint or done or stop.signum is not None:
                 checkpoint("last.pt")  # a batch boundary: the resumed run continues from here
             if stop.signum is not None:
                 raise TrainingInterrupted(
@@ -377,7 +378,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                     f"saved to {ckpt_dir / 'last.pt'}; continue with train.resume={run_dir}",
                     stop.signum,
                 )
-        checkpoint("last.pt")  # the end state, while the collector still holds its carrier
+            if done:
+                break
     finally:
         stop.restore()
         bar.close()

@@ -1,0 +1,263 @@
+"""Exact resume (issue 15): a run stopped at any batch boundary (SIGTERM / SIGINT) or killed
+(SIGKILL) and resumed logs every episode once, with the metrics of the run never stopped; bad
+or missing checkpoints and failed writes keep the last good checkpoint."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import ROOT, TINY, compose_config
+from test_training import SMALL_NETS, cli
+
+from gamfq_trl.training import read_checkpoint, train
+from gamfq_trl.training.checkpoint import CheckpointWriteError, previous_path, write_atomic
+from gamfq_trl.training.episode_stats import EpisodeLog
+from gamfq_trl.training.run_state import TrainingInterrupted, trim_logs
+
+# episodes end mid-batch (20-step episodes, 7-step batches), two worlds, the opponent pool on
+EXACT = [
+    *TINY,
+    *SMALL_NETS,
+    "train.steps_per_batch=7",
+    "env.num_envs=2",
+    "train.opponent_pool=2",
+    "train.pool_every=1",
+    "train.pool_probability=0.5",
+    "train.checkpoint_every=0",
+    "train.episodes=8",
+]
+
+
+def rows(run_dir: Path) -> list[dict]:
+    """Every line of ``episodes.jsonl`` (repeats included), without the wall time."""
+    lines = (run_dir / "episodes.jsonl").read_text().splitlines()
+    out = [json.loads(line) for line in lines if line.strip()]
+    for rec in out:
+        rec.pop("wall_time")
+    return out
+
+
+def signal_at(monkeypatch, episode: int, signum: int) -> None:
+    """Send ``signum`` to this process right after ``episode`` is logged."""
+    write = EpisodeLog.write
+
+    def write_then_signal(self, record):
+        write(self, record)
+        if record["episode"] == episode:
+            os.kill(os.getpid(), signum)
+
+    monkeypatch.setattr(EpisodeLog, "write", write_then_signal)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_saves_a_checkpoint_and_the_resume_is_exact(tmp_path, monkeypatch, signum):
+    train(compose_config(EXACT), tmp_path / "full")
+    signal_at(monkeypatch, 3, signum)
+    with pytest.raises(TrainingInterrupted, match=f"stopped by {signum.name} after episode"):
+        train(compose_config(EXACT), tmp_path / "cut")
+    monkeypatch.undo()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    state = read_checkpoint(tmp_path / "cut" / "checkpoints" / "last.pt")
+    stopped = state["counters"]["episodes"]
+    assert stopped >= 3 and [r["episode"] for r in rows(tmp_path / "cut")] == list(
+        range(1, stopped + 1)
+    )
+    assert not (tmp_path / "cut" / "checkpoints" / "final.pt").exists()
+    train(compose_config([*EXACT, f"train.resume={tmp_path / 'cut'}"]), tmp_path / "ignored")
+    assert rows(tmp_path / "cut") == rows(tmp_path / "full")
+
+
+def test_resume_drops_rows_logged_after_the_checkpoint(tmp_path):
+    """A run killed between checkpoints logged episodes past its last.pt: they are dropped
+    (episodes.jsonl and CSV scalars) and played again, identically."""
+    opts = [*EXACT, "train.checkpoint_every=2", "logger=csv"]
+    train(compose_config(opts), tmp_path / "full")
+    run_dir = tmp_path / "cut"
+    train(compose_config(opts), run_dir)
+    # roll the run back to its episode-4 checkpoint, as if killed after episode 8 was logged
+    ckpt = run_dir / "checkpoints"
+    state = read_checkpoint(ckpt / "last.prev.pt")
+    assert state["counters"]["episodes"] < 8
+    os.replace(ckpt / "last.prev.pt", ckpt / "last.pt")
+    train(compose_config([*opts, f"train.resume={run_dir}"]), run_dir)
+    assert rows(run_dir) == rows(tmp_path / "full")
+    for csv in (run_dir / "logs").glob("*/scalars/red/reward.csv"):
+        steps = [int(line.split(",")[0]) for line in csv.read_text().splitlines()]
+        assert steps == list(range(1, 9))
+
+
+def test_trim_logs_drops_a_line_cut_mid_write(tmp_path):
+    log = tmp_path / "episodes.jsonl"
+    log.write_text('{"episode": 1}\n{"episode": 2}\n{"episode": 3}\n{"epis')
+    trim_logs(tmp_path, 2)
+    assert log.read_text() == '{"episode": 1}\n{"episode": 2}\n'
+
+
+def run_dir_with_two_checkpoints(tmp_path: Path) -> Path:
+    train(compose_config([*TINY, *SMALL_NETS, "train.episodes=3"]), tmp_path / "run")
+    return tmp_path / "run"
+
+
+@pytest.mark.parametrize("damage", ["truncated", "missing"])
+def test_bad_last_checkpoint_falls_back_to_the_previous_one(tmp_path, capfd, damage):
+    run_dir = run_dir_with_two_checkpoints(tmp_path)
+    last = run_dir / "checkpoints" / "last.pt"
+    prev_episode = read_checkpoint(previous_path(last))["counters"]["episodes"]
+    if damage == "truncated":
+        data = last.read_bytes()
+        last.write_bytes(data[: len(data) // 2])
+    else:
+        last.unlink()
+    capfd.readouterr()
+    train(
+        compose_config([*TINY, *SMALL_NETS, "train.episodes=4", f"train.resume={run_dir}"]),
+        tmp_path,
+    )
+    err = [line for line in capfd.readouterr().err.splitlines() if "warning:" in line]
+    assert len(err) == 1 and f"resuming from {previous_path(last)} instead" in err[0]
+    assert [r["episode"] for r in rows(run_dir)] == [1, 2, 3, 4]
+    assert prev_episode == 2
+    assert read_checkpoint(last)["counters"]["episodes"] == 4
+
+
+def test_no_readable_checkpoint_is_a_one_line_error(tmp_path):
+    run_dir = run_dir_with_two_checkpoints(tmp_path)
+    ckpt = run_dir / "checkpoints"
+    resume = compose_config([*TINY, *SMALL_NETS, "train.episodes=4", f"train.resume={run_dir}"])
+    (ckpt / "last.pt").write_bytes(b"\x00" * 100)
+    (ckpt / "last.prev.pt").write_bytes(b"\x00" * 100)
+    with pytest.raises(ValueError, match="last.pt is not a readable") as err:
+        train(resume, tmp_path / "x")
+    assert "\n" not in str(err.value)
+    (ckpt / "last.pt").unlink()
+    (ckpt / "last.prev.pt").unlink()
+    with pytest.raises(FileNotFoundError, match="no checkpoint at") as err:
+        train(resume, tmp_path / "x")
+    assert "\n" not in str(err.value)
+
+
+def enospc_after(monkeypatch, n_good: int) -> None:
+    """``torch.save`` works ``n_good`` times, then writes half a file and fails (disk full)."""
+    save, calls = torch.save, {"n": 0}
+
+    def save_or_fail(obj, f, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > n_good:
+            f.write(b"partial")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", save_or_fail)
+
+
+def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    path = tmp_path / "last.pt"
+    write_atomic({"a": 1}, path, keep_previous=True)
+    write_atomic({"a": 2}, path, keep_previous=True)
+    enospc_after(monkeypatch, 0)
+    with pytest.raises(CheckpointWriteError, match="No space left on device") as err:
+        write_atomic({"a": 3}, path, keep_previous=True)
+    assert "\n" not in str(err.value) and "previous checkpoint is kept" in str(err.value)
+    monkeypatch.undo()
+    assert torch.load(path)["a"] == 2 and torch.load(previous_path(path))["a"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["last.prev.pt", "last.pt"]
+
+
+def test_full_disk_during_training_stops_with_the_last_checkpoint_loadable(tmp_path, monkeypatch):
+    enospc_after(monkeypatch, 2)  # checkpoints after episodes 1 and 2 are written, then none
+    with pytest.raises(CheckpointWriteError, match="could not write checkpoint .*last.pt"):
+        train(compose_config([*TINY, *SMALL_NETS, "train.episodes=4"]), tmp_path / "run")
+    monkeypatch.undo()
+    ckpt = tmp_path / "run" / "checkpoints"
+    assert read_checkpoint(ckpt / "last.pt")["counters"]["episodes"] == 2
+    assert not list(ckpt.glob("*.tmp"))
+
+
+def cli_popen(run_dir: Path, *args: str) -> subprocess.Popen:
+    env = {
+        "PATH": "/usr/bin:/bin",
+        "OMP_NUM_THREADS": "1",
+        "WANDB_MODE": "offline",
+        "HOME": str(ROOT),
+        "PYTHONPATH": str(ROOT),
+    }
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "train.py"), *args, f"hydra.run.dir={run_dir}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
+
+
+def wait_for_episode(proc: subprocess.Popen, run_dir: Path, episode: int, ckpt: bool) -> None:
+    """Poll until ``episode`` is logged (and, with ``ckpt``, a last.pt exists)."""
+    deadline = time.time() + 120
+    log, last = run_dir / "episodes.jsonl", run_dir / "checkpoints" / "last.pt"
+    while time.time() < deadline and proc.poll() is None:
+        n = len(log.read_text().splitlines()) if log.exists() else 0
+        if n >= episode and (last.exists() or not ckpt):
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"run ended or stalled before episode {episode}: {proc.poll()}")
+
+
+CLI = [
+    *TINY,
+    "algo=mfq",
+    "algo.hidden=16",
+    "env.max_steps=30",
+    "train.steps_per_batch=7",
+    "train.threads=1",
+    "train.eval_every=0",
+    "seed=5",
+]
+
+
+def test_cli_sigterm_checkpoints_and_exits_with_one_line(tmp_path):
+    opts = [*CLI, "train.episodes=400", "train.checkpoint_every=0"]
+    proc = cli_popen(tmp_path / "run", *opts)
+    wait_for_episode(proc, tmp_path / "run", 2, ckpt=False)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    last_line = err.strip().splitlines()[-1]
+    assert last_line.startswith("stopped by SIGTERM after episode"), err
+    assert f"train.resume={tmp_path / 'run'}" in last_line
+    state = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert state["counters"]["episodes"] == len(rows(tmp_path / "run"))
+
+
+@pytest.mark.slow
+def test_cli_sigkill_at_a_random_episode_then_resume_equals_the_uninterrupted_run(tmp_path):
+    """A real training process killed with SIGKILL at a random episode after a checkpoint,
+    resumed with ``train.resume``: each episode is logged once, with the uninterrupted run's
+    rewards, kills, survivors, losses, entropies and counters."""
+    total = 24
+    opts = [*CLI, f"train.episodes={total}", "train.checkpoint_every=3"]
+    kill_at = random.Random().randint(4, total - 6)
+    full = cli_popen(tmp_path / "full", *opts)
+    cut = cli_popen(tmp_path / "cut", *opts)
+    wait_for_episode(cut, tmp_path / "cut", kill_at, ckpt=True)
+    cut.kill()
+    cut.wait(timeout=30)
+    assert cut.returncode == -signal.SIGKILL, f"run ended before the kill at {kill_at}"
+    assert full.wait(timeout=300) == 0, full.stderr.read()
+    logged = len(rows(tmp_path / "cut"))
+    resume = [f"train.resume={tmp_path / 'cut'}", f"hydra.run.dir={tmp_path / 'hydra'}"]
+    proc = cli(*opts, *resume, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    got, want = rows(tmp_path / "cut"), rows(tmp_path / "full")
+    assert [r["episode"] for r in got] == list(range(1, total + 1)), (kill_at, logged)
+    assert got == want, f"killed after episode {kill_at} ({logged} logged)"
