@@ -77,17 +77,19 @@ def test_signal_saves_a_checkpoint_and_the_resume_is_exact(tmp_path, monkeypatch
     assert rows(tmp_path / "cut") == rows(tmp_path / "full")
 
 
-def test_resume_drops_rows_logged_after_the_checkpoint(tmp_path):
+def test_resume_drops_rows_logged_after_the_checkpoint(tmp_path, monkeypatch):
     """A run killed between checkpoints logged episodes past its last.pt: they are dropped
     (episodes.jsonl and CSV scalars) and played again, identically."""
     opts = [*EXACT, "train.checkpoint_every=2", "logger=csv"]
     train(compose_config(opts), tmp_path / "full")
     run_dir = tmp_path / "cut"
-    train(compose_config(opts), run_dir)
-    # roll the run back to its episode-4 checkpoint, as if killed after episode 8 was logged
+    signal_at(monkeypatch, 6, signal.SIGTERM)
+    with pytest.raises(TrainingInterrupted):
+        train(compose_config(opts), run_dir)
+    monkeypatch.undo()
+    # roll the run back to its previous checkpoint, as if killed after episode 6 was logged
     ckpt = run_dir / "checkpoints"
-    state = read_checkpoint(ckpt / "last.prev.pt")
-    assert state["counters"]["episodes"] < 8
+    assert read_checkpoint(ckpt / "last.prev.pt")["counters"]["episodes"] < 6
     os.replace(ckpt / "last.prev.pt", ckpt / "last.pt")
     train(compose_config([*opts, f"train.resume={run_dir}"]), run_dir)
     assert rows(run_dir) == rows(tmp_path / "full")
@@ -103,14 +105,24 @@ def test_trim_logs_drops_a_line_cut_mid_write(tmp_path):
     assert log.read_text() == '{"episode": 1}\n{"episode": 2}\n'
 
 
-def run_dir_with_two_checkpoints(tmp_path: Path) -> Path:
-    train(compose_config([*TINY, *SMALL_NETS, "train.episodes=3"]), tmp_path / "run")
+def run_dir_with_two_checkpoints(tmp_path: Path, monkeypatch) -> Path:
+    """A run stopped by SIGTERM after episode 2: last.pt at episode 2, last.prev.pt at 1."""
+    signal_at(monkeypatch, 2, signal.SIGTERM)
+    with pytest.raises(TrainingInterrupted):
+        train(compose_config([*TINY, *SMALL_NETS, "train.episodes=3"]), tmp_path / "run")
+    monkeypatch.undo()
     return tmp_path / "run"
 
 
+def test_finished_run_keeps_only_last_pt(tmp_path):
+    train(compose_config([*TINY, *SMALL_NETS]), tmp_path / "run")
+    names = sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir())
+    assert names == ["best.pt", "final.pt", "last.pt"]
+
+
 @pytest.mark.parametrize("damage", ["truncated", "missing"])
-def test_bad_last_checkpoint_falls_back_to_the_previous_one(tmp_path, capfd, damage):
-    run_dir = run_dir_with_two_checkpoints(tmp_path)
+def test_bad_last_checkpoint_falls_back_to_the_previous_one(tmp_path, capfd, monkeypatch, damage):
+    run_dir = run_dir_with_two_checkpoints(tmp_path, monkeypatch)
     last = run_dir / "checkpoints" / "last.pt"
     prev_episode = read_checkpoint(previous_path(last))["counters"]["episodes"]
     if damage == "truncated":
@@ -126,12 +138,13 @@ def test_bad_last_checkpoint_falls_back_to_the_previous_one(tmp_path, capfd, dam
     err = [line for line in capfd.readouterr().err.splitlines() if "warning:" in line]
     assert len(err) == 1 and f"resuming from {previous_path(last)} instead" in err[0]
     assert [r["episode"] for r in rows(run_dir)] == [1, 2, 3, 4]
-    assert prev_episode == 2
+    assert prev_episode == 1
     assert read_checkpoint(last)["counters"]["episodes"] == 4
+    assert not previous_path(last).exists()  # the run finished
 
 
-def test_no_readable_checkpoint_is_a_one_line_error(tmp_path):
-    run_dir = run_dir_with_two_checkpoints(tmp_path)
+def test_no_readable_checkpoint_is_a_one_line_error(tmp_path, monkeypatch):
+    run_dir = run_dir_with_two_checkpoints(tmp_path, monkeypatch)
     ckpt = run_dir / "checkpoints"
     resume = compose_config([*TINY, *SMALL_NETS, "train.episodes=4", f"train.resume={run_dir}"])
     (ckpt / "last.pt").write_bytes(b"\x00" * 100)

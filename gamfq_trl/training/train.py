@@ -26,6 +26,7 @@ from gamfq_trl.envs import make_env
 from gamfq_trl.training.checkpoint import (
     CHECKPOINT_DIR,
     load_agents,
+    previous_path,
     read_last_checkpoint,
     restore_rng,
     save_checkpoint,
@@ -204,7 +205,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     resume_state = None
     if cfg.train.resume:
         run_dir = Path(cfg.train.resume)
-        resume_state, _ = read_last_checkpoint(run_dir / CHECKPOINT_DIR)
+        resume_state, used = read_last_checkpoint(run_dir / CHECKPOINT_DIR)
+        if used.name != "last.pt":  # an unreadable last.pt must not become last.prev.pt
+            (run_dir / CHECKPOINT_DIR / "last.pt").unlink(missing_ok=True)
         saved = resume_state["config"]
         for key in ("env", "algo"):
             if saved[key] != OmegaConf.to_container(cfg[key], resolve=True):
@@ -386,6 +389,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         history.close()
         collector.shutdown()
     checkpoint("final.pt")
+    previous_path(ckpt_dir / "last.pt").unlink(missing_ok=True)  # the run ended: halve the disk
     if not (ckpt_dir / "best.pt").exists():
         checkpoint("best.pt")  # no evaluation ran: the final networks are the best we know
     if (
