@@ -20,6 +20,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import torch
 from torchrl.collectors import Collector
 
 from gamfq_trl.training.episode_stats import EpisodeTracker
@@ -86,12 +87,23 @@ def restore_run_state(
         p.use_snapshot = state["acting"][g]["use_snapshot"]
         p.frozen.load_state_dict(state["acting"][g]["frozen"])
     if state["buffers"] is not None:
-        for g, b in buffers.items():
-            b.load_state_dict(state["buffers"][g])
+        for g, b in buffers.items():  # checkpoints load on the CPU: back to the storage device
+            b.load_state_dict(_to_device(state["buffers"][g], b.storage.device))
     if pool is not None and "pool" in state:
         pool.rng.setstate(state["pool"]["rng"])
         pool.opponent = state["pool"]["opponent"]
     return state["loop"]
+
+
+def _to_device(obj: Any, device: Any) -> Any:
+    """Move the tensors of a nested state dict to ``device``, in place (a TensorDict state
+    dict keeps its batch size as an attribute of the dict, so the dicts are not rebuilt)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.to(device)
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            obj[k] = _to_device(v, device)
+    return obj
 
 
 def trim_logs(run_dir: str | Path, episode: int) -> None:
