@@ -59,12 +59,19 @@ def signal_at(monkeypatch, episode: int, signum: int) -> None:
     monkeypatch.setattr(EpisodeLog, "write", write_then_signal)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_signal_saves_a_checkpoint_and_the_resume_is_exact(tmp_path, monkeypatch, signum):
-    train(compose_config(EXACT), tmp_path / "full")
+SHARED = [o for o in EXACT if "pool" not in o] + ["train.shared_network=true"]
+
+
+@pytest.mark.parametrize(
+    "signum, opts",
+    [(signal.SIGTERM, EXACT), (signal.SIGINT, EXACT), (signal.SIGTERM, SHARED)],
+    ids=["sigterm", "sigint", "sigterm-shared-network"],
+)
+def test_signal_saves_a_checkpoint_and_the_resume_is_exact(tmp_path, monkeypatch, signum, opts):
+    train(compose_config(opts), tmp_path / "full")
     signal_at(monkeypatch, 3, signum)
     with pytest.raises(TrainingInterrupted, match=f"stopped by {signum.name} after episode"):
-        train(compose_config(EXACT), tmp_path / "cut")
+        train(compose_config(opts), tmp_path / "cut")
     monkeypatch.undo()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
     state = read_checkpoint(tmp_path / "cut" / "checkpoints" / "last.pt")
@@ -73,7 +80,7 @@ def test_signal_saves_a_checkpoint_and_the_resume_is_exact(tmp_path, monkeypatch
         range(1, stopped + 1)
     )
     assert not (tmp_path / "cut" / "checkpoints" / "final.pt").exists()
-    train(compose_config([*EXACT, f"train.resume={tmp_path / 'cut'}"]), tmp_path / "ignored")
+    train(compose_config([*opts, f"train.resume={tmp_path / 'cut'}"]), tmp_path / "ignored")
     assert rows(tmp_path / "cut") == rows(tmp_path / "full")
 
 
