@@ -39,6 +39,8 @@ STUDIES: dict[str, dict[str, list[str]]] = {
         "boltzmann_explore": ["algo.temperature_start=1.0", "algo.temperature_end=0.05"],
         "batch_32": ["train.batch_size=32"],
         "conv_view": ["algo.view_encoder=conv"],
+        "tau_0.05": ["algo.tau=0.05"],
+        "replay_4": ["train.replay_ratio=4"],
     },
 }
 # the learning study's base: the recipe of docs/learning.md, spelled out so the study does not

@@ -111,6 +111,9 @@ class MeanFieldDQNLoss(GroupLoss):
             gate_log_prob: ``[*B, n, K]`` log-probability of the sampled gate (for
                 ``gate_score_coef``).
             neighbor_mask: ``[*B, n, K]`` real neighbour slots (for ``gate_prior_coef``).
+            discount: ``[*B, n, 1]`` read under ``"next"`` when present: the discount of the
+                bootstrap term (``gamma^k`` for the k-step transitions of
+                :func:`~gamfq_trl.training.nstep.n_step_transitions`); else ``gamma``.
         """
 
         action_value: NestedKey = ("agents", "action_value")
@@ -122,6 +125,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_logit: NestedKey = ("agents", "gate_logit")
         gate_log_prob: NestedKey = ("agents", "gate_log_prob")
         neighbor_mask: NestedKey = ("agents", "neighbor_mask")
+        discount: NestedKey = ("agents", "discount")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -175,6 +179,11 @@ class MeanFieldDQNLoss(GroupLoss):
     def _q_values(self, td: TensorDictBase, params: TensorDictBase) -> torch.Tensor:
         return self._run_network(td, params).get(self.tensor_keys.action_value)
 
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """The keys a replay entry needs (the optional n-step ``discount`` included)."""
+        return [*super().in_keys, ("next", self.tensor_keys.discount)]
+
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Return ``{"loss", "mean_q", "target_mean"}`` (plus ``loss_gate_*`` when the gate
@@ -198,7 +207,9 @@ class MeanFieldDQNLoss(GroupLoss):
                 value = (probs * next_q_target).sum(-1, keepdim=True)
             reward = next_td.get(self.tensor_keys.reward) * self.reward_scale
             not_terminal = 1.0 - next_td.get(self.tensor_keys.terminated).to(reward.dtype)
-            target = reward + self.gamma * not_terminal * value
+            discount = next_td.get(self.tensor_keys.discount, None)
+            discount = self.gamma if discount is None else discount
+            target = reward + discount * not_terminal * value
         mask = tensordict.get(self.tensor_keys.mask).unsqueeze(-1)
         tensordict.set(
             self.tensor_keys.priority, (chosen - target).detach().pow(2) * mask, inplace=True

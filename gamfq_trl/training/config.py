@@ -38,6 +38,8 @@ class TrainConfig:
         pool_every: episodes between snapshots.
         pool_probability: chance that a collector batch is played against a snapshot (the
             group played by the snapshot does not learn from that batch).
+        n_step: length of the returns in the replay transitions (1: one-step TD targets;
+            see :mod:`gamfq_trl.training.nstep`). Off-policy algorithms only.
         shared_network: one network plays and learns for both (symmetric) groups, from both
             teams' transitions (battle tasks only); ``null`` (default): on for the battle
             tasks unless ``opponent_pool`` > 0, off for predator_prey.
@@ -62,6 +64,7 @@ class TrainConfig:
     pool_every: int = 20
     pool_probability: float = 0.5
     shared_network: bool | None = None
+    n_step: int = 1
 
 
 def algo_schema(name: str) -> type:

@@ -34,6 +34,7 @@ from gamfq_trl.training.checkpoint import (
 from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
 from gamfq_trl.training.logging import make_logger
+from gamfq_trl.training.nstep import n_step_transitions
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
 from gamfq_trl.training.run_state import (
     StopSignals,
@@ -64,6 +65,8 @@ def validate_config(cfg: DictConfig) -> None:
     for opp in t.eval_opponents:
         if opp not in FIXED_OPPONENTS:
             raise ValueError(f"train.eval_opponents has {opp!r}; allowed: {list(FIXED_OPPONENTS)}")
+    if int(t.n_step) < 1:
+        raise ValueError(f"train.n_step={t.n_step} must be >= 1 (1: one-step TD targets)")
     for name in ("eval_every", "opponent_pool"):
         if int(t[name]) < 0:
             raise ValueError(f"train.{name}={t[name]} must be >= 0 (0 disables)")
@@ -83,6 +86,11 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
+
+
+def gamma_of(cfg: DictConfig) -> float:
+    """The algorithm's discount (what the n-step returns are summed with)."""
+    return float(cfg.algo.gamma)
 
 
 def use_shared_network(cfg: DictConfig) -> bool:
@@ -324,10 +332,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             counters["env_steps"] += batch.numel()
             snapshot_group = pool.opponent if pool is not None else None
             learners = {g: a for g, a in agents.items() if g != snapshot_group}
+            replay = batch
+            if int(t.n_step) > 1 and buffers:
+                replay = n_step_transitions(batch, list(agents), int(t.n_step), gamma_of(cfg))
             for g in learners:
                 owner = agents[g].shared_with or g
                 if owner in buffers:
-                    steps = batch if owner == g else swap_groups(batch, owner, g)
+                    steps = replay if owner == g else swap_groups(replay, owner, g)
                     keys = agents[owner].loss.in_keys
                     buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
             loss_log = learn(learners, batch, buffers, cfg, counters) or loss_log
