@@ -41,6 +41,7 @@ STUDIES: dict[str, dict[str, list[str]]] = {
         "conv_view": ["algo.view_encoder=conv"],
         "tau_0.05": ["algo.tau=0.05"],
         "replay_4": ["train.replay_ratio=4"],
+        "n_step_5": ["train.n_step=5"],
     },
 }
 # the learning study's base: the recipe of docs/learning.md, spelled out so the study does not

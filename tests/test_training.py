@@ -243,3 +243,17 @@ def test_view_grid_encoder_trains_and_needs_the_env_view(tmp_path):
     cfg = compose_config([*TINY, "algo.view_grid=true", "env.view_grid=false"])
     with pytest.raises(ValueError, match="env.view_grid=true"):
         train(cfg, tmp_path / "bad")
+
+
+def test_snapshots_are_small_and_loadable_by_name(tmp_path):
+    from gamfq_trl.evaluation.runs import RunError, load_run
+
+    run_dir, _ = run(tmp_path, "train.snapshot_every=1", "train.checkpoint_buffer=false")
+    snaps = sorted(p.name for p in (run_dir / "checkpoints").glob("ep*.pt"))
+    assert snaps == ["ep00001.pt", "ep00002.pt"]
+    state = read_checkpoint(run_dir / "checkpoints" / "ep00001.pt")
+    assert "run" not in state and state["counters"]["episodes"] == 1
+    loaded = load_run(run_dir, "ep00002")
+    assert set(loaded.agents) == {"red", "blue"}
+    with pytest.raises(RunError, match="epNNNNN"):
+        load_run(run_dir, "ep-x")

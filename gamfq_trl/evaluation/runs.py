@@ -11,6 +11,7 @@ agents are rebuilt. ``"random"``, ``"chaser"`` and ``"scripted"`` stand for the 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -104,8 +105,11 @@ def _first_line(err: BaseException | str) -> str:
 
 
 def _resolve_checkpoint(path: Path, which: str) -> Path:
-    if which not in CHECKPOINT_NAMES:
-        raise RunError(f"which={which!r} is not allowed; expected one of {CHECKPOINT_NAMES}")
+    if which not in CHECKPOINT_NAMES and not re.fullmatch(r"ep\d+", which):
+        raise RunError(
+            f"which={which!r} is not allowed; expected one of {CHECKPOINT_NAMES} or a "
+            "snapshot name epNNNNN (train.snapshot_every)"
+        )
     if path.is_file() and path.suffix == ".pt":
         return path
     if not path.exists():

@@ -38,6 +38,9 @@ class TrainConfig:
         pool_every: episodes between snapshots.
         pool_probability: chance that a collector batch is played against a snapshot (the
             group played by the snapshot does not learn from that batch).
+        snapshot_every: episodes between small policy snapshots ``checkpoints/epNNNNN.pt``
+            (networks and optimizers, no run state; 0: none), to score a run's learning curve
+            afterwards against any opponent (``scripts/faceoff.py RUN OPP --which ep00100``).
         n_step: length of the returns in the replay transitions (1: one-step TD targets;
             see :mod:`gamfq_trl.training.nstep`). Off-policy algorithms only.
         shared_network: one network plays and learns for both (symmetric) groups, from both
@@ -65,6 +68,7 @@ class TrainConfig:
     pool_probability: float = 0.5
     shared_network: bool | None = None
     n_step: int = 1
+    snapshot_every: int = 0
 
 
 def algo_schema(name: str) -> type:

@@ -67,7 +67,7 @@ def validate_config(cfg: DictConfig) -> None:
             raise ValueError(f"train.eval_opponents has {opp!r}; allowed: {list(FIXED_OPPONENTS)}")
     if int(t.n_step) < 1:
         raise ValueError(f"train.n_step={t.n_step} must be >= 1 (1: one-step TD targets)")
-    for name in ("eval_every", "opponent_pool"):
+    for name in ("eval_every", "opponent_pool", "snapshot_every"):
         if int(t[name]) < 0:
             raise ValueError(f"train.{name}={t[name]} must be >= 0 (0 disables)")
     if int(t.eval_every) and (int(t.eval_rounds) < 2 or int(t.eval_num_envs) < 1):
@@ -86,6 +86,12 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
+
+
+def snapshot_name(episode: int) -> str:
+    """File name of the policy snapshot kept at ``episode`` (``train.snapshot_every``); load
+    it with ``scripts/faceoff.py RUN OPP --which ep<episode>``."""
+    return f"ep{episode:05d}.pt"
 
 
 def gamma_of(cfg: DictConfig) -> float:
@@ -384,6 +390,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 bar.update(1)
                 bar.set_postfix(_postfix(rec, base_env.group_names, eval_log), refresh=False)
                 due_checkpoint |= bool(every) and ep % every == 0
+                if int(t.snapshot_every) and ep % int(t.snapshot_every) == 0:
+                    checkpoint(snapshot_name(ep))  # small: networks only, for curves
                 if ep >= total:
                     break
             if due_pool:
