@@ -42,6 +42,8 @@ STUDIES: dict[str, dict[str, list[str]]] = {
         "tau_0.05": ["algo.tau=0.05"],
         "replay_4": ["train.replay_ratio=4"],
         "n_step_5": ["train.n_step=5"],
+        "kill_reward_5": ["env.kill_reward=5", "algo.reward_scale=0.2"],
+        "gamma_0.9": ["algo.gamma=0.9"],
     },
 }
 # the learning study's base: the recipe of docs/learning.md, spelled out so the study does not
