@@ -98,7 +98,7 @@ def test_random_vs_scripted() -> None:
     assert "attack accuracy" in res.format_summary()
 
 
-def test_chaser_attacks_only_and_always_within_reach(tmp_path: Path) -> None:
+def test_chaser_attacks_only_edge_adjacent_enemies(tmp_path: Path) -> None:
     res = faceoff(
         "chaser",
         "random",
@@ -110,7 +110,9 @@ def test_chaser_attacks_only_and_always_within_reach(tmp_path: Path) -> None:
     )
     s = res.summary()
     assert s["wins"] == 4, s
-    assert s["side1_attack_accuracy"] == s["side1_reach_use"] == 1.0
+    assert s["side1_attack_accuracy"] == 1.0
+    # it leaves a diagonal enemy alone (steps beside it), so it misses some reach
+    assert 0.3 < s["side1_reach_use"] < 1.0
     assert all(r["side1_hits"] == r["side1_attacks"] > 0 for r in res.records)
     assert all(r["side2_hits"] <= r["side2_attacks"] for r in res.records)
     # a face-off JSON written before the attack counts loads with the rates undefined

@@ -212,13 +212,17 @@ def _gap(a: tuple[int, int], wa: int, b: tuple[int, int], wb: int) -> float:
     return (d[0] ** 2 + d[1] ** 2) ** 0.5
 
 
-def _best_moves(table: ActionTable, pos, target, wt: int, map_size: int = 28, flee=False):
+def _best_moves(
+    table: ActionTable, pos, target, wt: int, map_size: int = 28, flee=False, step=False
+):
     """Indices of the in-bounds moves that minimise (maximise when ``flee``) the body gap to
-    ``target``, never onto it."""
+    ``target``, never onto it; with ``step`` only the single-cell steps and stay."""
     w, scores = table.width, {}
     for i, (dx, dy) in enumerate(table.moves):
         new = (pos[0] + dx, pos[1] + dy)
         if not all(1 <= c <= map_size - 1 - w for c in new):
+            continue
+        if step and max(abs(dx), abs(dy)) > 1:
             continue
         g = _gap(new, w, target, wt)
         if g > 0 or flee:
@@ -227,47 +231,73 @@ def _best_moves(table: ActionTable, pos, target, wt: int, map_size: int = 28, fl
     return {i for i, v in scores.items() if abs(v - best) < 1e-9}
 
 
-@pytest.mark.parametrize(
-    ("task", "group", "enemy"), [("battle", "red", "blue"), ("predator_prey", "predator", "prey")]
-)
-def test_chaser_attacks_adjacent_enemy(task: str, group: str, enemy: str) -> None:
-    table = action_table("small" if task == "battle" else "predator")
-    policy = ChaserPolicy(task, group)
-    for k, (dx, dy) in enumerate(table.attacks):
-        td = _td({group: [(10, 10)], enemy: [(10 + dx, 10 + dy), (3, 3)]})
-        assert _act(policy, td) == [table.attack_base + k]
+def test_chaser_attacks_edge_adjacent_enemy_only() -> None:
+    small = action_table("small")
+    policy = ChaserPolicy("battle", "red")
+    for k, (dx, dy) in enumerate(small.attacks):
+        td = _td({"red": [(10, 10)], "blue": [(10 + dx, 10 + dy), (3, 3)]})
+        a = _act(policy, td)[0]
+        if abs(dx) + abs(dy) == 1:  # shares an edge: attack it
+            assert a == small.attack_base + k, (dx, dy)
+        else:  # diagonal: step beside it, the first such step in action order
+            assert a == min(_best_moves(small, (10, 10), (10 + dx, 10 + dy), 1, step=True))
+            assert small.moves[a] in [(dx, 0), (0, dy)]
+            assert small.moves[a] == ((0, dy) if dy < 0 else (dx, 0)), (dx, dy)
+    # two adjacent enemies: the first attack cell in action order
+    td = _td({"red": [(10, 10)], "blue": [(11, 10), (10, 9)]})
+    assert _act(policy, td) == [small.attack_base + small.attacks.index((0, -1))]
+    # a 2x2 predator's 8 attack cells all share an edge with its body
+    pred = action_table("predator")
+    policy = ChaserPolicy("predator_prey", "predator")
+    for k, (dx, dy) in enumerate(pred.attacks):
+        td = _td({"predator": [(10, 10)], "prey": [(10 + dx, 10 + dy), (3, 3)]})
+        assert _act(policy, td) == [pred.attack_base + k]
 
 
-def test_chaser_steps_towards_nearest_body_without_look_ahead() -> None:
+def test_chaser_single_steps_towards_nearest() -> None:
     small = action_table("small")
     policy = ChaserPolicy("battle", "blue")
     td = _td({"blue": [(5, 5), (-1, -1)], "red": [(12, 5), (20, 20)]})
     a = _act(policy, td)
-    assert small.moves[a[0]] == (2, 0) and a[1] == small.stay
-    for pos, target in [((5, 5), (6, 7)), ((5, 5), (9, 8)), ((1, 1), (1, 6)), ((20, 3), (14, 9))]:
+    assert small.moves[a[0]] == (1, 0) and a[1] == small.stay  # one cell, not two; dead
+    cases = [((5, 5), (6, 7)), ((5, 5), (9, 8)), ((1, 1), (1, 6)), ((20, 3), (14, 9))]
+    for pos, target in cases:
         td = _td({"blue": [pos], "red": [target, (26, 26)]})
-        assert _act(policy, td)[0] in _best_moves(small, pos, target, 1), (pos, target)
+        a = _act(policy, td)[0]
+        assert a == min(_best_moves(small, pos, target, 1, step=True)), (pos, target)
+        assert max(map(abs, small.moves[a])) == 1
+    assert [small.moves[_act(policy, _td({"blue": [p], "red": [t]}))[0]] for p, t in cases] == [
+        (1, 1),
+        (1, 1),
+        (0, 1),
+        (-1, 1),
+    ]
+    # equally near enemies: the first one in slot order
+    td = _td({"blue": [(10, 10)], "red": [(10, 14), (14, 10)]})
+    assert small.moves[_act(policy, td)[0]] == (0, 1)
     td = _td({"blue": [(5, 5)], "red": [(-1, -1)]})
     assert _act(policy, td) == [small.stay]  # no living enemy
-    # a 2x2 predator closes the body gap to the prey's diagonal corner (out of reach)
+    # a 2x2 predator steps one cell towards the prey (a diagonal corner is out of reach)
     pred = action_table("predator")
-    td = _td({"predator": [(10, 10)], "prey": [(13, 13)]})
-    chase = _act(ChaserPolicy("predator_prey", "predator"), td)[0]
-    assert _best_moves(pred, (10, 10), (13, 13), 1) == {chase} and pred.moves[chase] == (1, 1)
-    for prey in [(14, 12), (10, 15), (5, 6)]:
+    policy = ChaserPolicy("predator_prey", "predator")
+    for prey in [(13, 13), (14, 12), (10, 15), (5, 6), (9, 9)]:
         td = _td({"predator": [(10, 10)], "prey": [prey]})
-        chase = _act(ChaserPolicy("predator_prey", "predator"), td)[0]
-        assert chase in _best_moves(pred, (10, 10), prey, 1), prey
+        a = _act(policy, td)[0]
+        assert a == min(_best_moves(pred, (10, 10), prey, 1, step=True)), prey
+    td = _td({"predator": [(10, 10)], "prey": [(13, 13)]})
+    assert pred.moves[_act(policy, td)[0]] == (1, 1)
 
 
-def test_chaser_has_no_unstick_memory() -> None:
+def test_chaser_is_deterministic_without_unstick_memory() -> None:
     table = action_table("small")
-    policy = ChaserPolicy("battle", "red", tie_noise=0.0)
-    td = _td({"red": [(5, 5)], "blue": [(15, 5)]})
-    assert [table.moves[_act(policy, td)[0]] for _ in range(3)] == [(2, 0)] * 3
+    policy = ChaserPolicy("battle", "red", generator=torch.Generator().manual_seed(0))
+    assert policy.tie_noise == 0 and not policy.unstick
+    td = _td({"red": [(5, 5), (5, 7)], "blue": [(15, 5), (15, 9)]})
+    runs = [_act(policy, td) for _ in range(3)]  # same positions: same actions, no memory
+    assert runs == [runs[0]] * 3 and table.moves[runs[0][0]] == (1, 0)
 
 
-def test_chaser_prey_flee_plain_distance() -> None:
+def test_chaser_prey_single_step_flee() -> None:
     prey = action_table("prey")
     flee = ChaserPolicy("predator_prey", "prey")
     for pos, pred in [
@@ -277,9 +307,30 @@ def test_chaser_prey_flee_plain_distance() -> None:
         ((5, 20), (3, 24)),
     ]:
         td = _td({"prey": [pos], "predator": [pred, (-1, -1)]})
-        assert _act(flee, td)[0] in _best_moves(prey, pos, pred, 2, flee=True), (pos, pred)
-    # the scripted prey keeps off the walls on ties, the chaser prey does not care
-    assert ScriptedPolicy("predator_prey", "prey").wall_weight > 0 == flee.wall_weight
+        a = _act(flee, td)[0]
+        assert a == min(_best_moves(prey, pos, pred, 2, flee=True, step=True)), (pos, pred)
+        assert max(map(abs, prey.moves[a])) <= 1
+    td = _td({"prey": [(10, 10)], "predator": [(12, 10)]})
+    assert prey.moves[_act(flee, td)[0]] == (-1, -1)
+    # the scripted prey runs at full speed and keeps off the walls on ties; the chaser not
+    scripted = ScriptedPolicy("predator_prey", "prey", tie_noise=0.0)
+    assert max(map(abs, prey.moves[_act(scripted, td)[0]])) == 2
+    assert scripted.wall_weight > 0 == flee.wall_weight
+
+
+def test_step_and_attack_cell_options() -> None:
+    small = action_table("small")
+    rook = ScriptedPolicy("battle", "red", step="rook", tie_noise=0.0, unstick=False)
+    td = _td({"red": [(5, 5)], "blue": [(9, 9)]})
+    assert small.moves[_act(rook, td)[0]] == (1, 0)  # diagonal steps barred; first of a tie
+    edge = ScriptedPolicy("battle", "red", attack_cells="edge", unstick=False)
+    td = _td({"red": [(10, 10)], "blue": [(11, 11)]})
+    assert _act(edge, td)[0] < small.attack_base  # a diagonal enemy is not attacked
+    assert _act(ScriptedPolicy("battle", "red"), td) == [small.attack_base + 7]
+    with pytest.raises(ValueError, match="step"):
+        ScriptedPolicy("battle", "red", step="queen")
+    with pytest.raises(ValueError, match="attack_cells"):
+        ChaserPolicy("battle", "red", attack_cells="corners")
 
 
 def test_policies_unbatched_and_batched_shapes() -> None:

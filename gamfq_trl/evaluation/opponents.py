@@ -1,9 +1,10 @@
 """Fixed opponents as TensorDict policies over the env contract (docs/data_layout.md).
 
 A ladder of three, weakest first: :class:`RandomPolicy`, :class:`ChaserPolicy` (attack an
-adjacent enemy, else step towards the nearest; prey step away from the nearest predator)
-and :class:`ScriptedPolicy` (the chaser plus a look-ahead to the attack cells, unsticking
-and wall-aware fleeing). :func:`make_opponent` builds them by name (:data:`OPPONENTS`).
+edge-adjacent enemy, else one step towards the nearest; prey one step away from the nearest
+predator) and :class:`ScriptedPolicy` (attacks on every attack cell, full-speed moves with a
+look-ahead to the attack cells, unsticking and wall-aware fleeing). :func:`make_opponent`
+builds them by name (:data:`OPPONENTS`).
 
 The scripted ones read the group tensors ``(g, "position")`` (int64 ``[B, n, 2]`` grid
 ``(x, y)``, -1 when dead) and ``(g, "mask")`` (bool ``[B, n]``) and write
@@ -100,6 +101,29 @@ def _overlap(a: torch.Tensor, wa: int, b: torch.Tensor, wb: int) -> torch.Tensor
     return ((a <= b + (wb - 1)) & (b <= a + (wa - 1))).all(dim=-1)
 
 
+_STEP_LIMIT = {"any": None, "king": (1, 2), "rook": (1, 1)}
+"""``step`` option: ``None`` (every move) or the largest ``max(|dx|, |dy|)`` and
+``|dx| + |dy|`` of the moves it keeps."""
+
+
+def _step_allowed(moves: torch.Tensor, step: str) -> torch.Tensor:
+    """Which of ``moves`` (``[nm, 2]`` offsets) the ``step`` option keeps (bool ``[nm]``)."""
+    limit = _STEP_LIMIT[step]
+    if limit is None:
+        return torch.ones(moves.shape[0], dtype=torch.bool)
+    cheb, manhattan = limit
+    a = moves.abs()
+    return (a.amax(-1) <= cheb) & (a.sum(-1) <= manhattan)
+
+
+def _edge_cells(attacks: torch.Tensor, width: int) -> torch.Tensor:
+    """Which attack offsets (``[na, 2]`` from the anchor) share an edge with the ``width``-block
+    at the anchor (bool ``[na]``)."""
+    inside = (attacks >= 0) & (attacks < width)  # [na, 2]
+    beside = (attacks == -1) | (attacks == width)
+    return (inside[:, 0] & beside[:, 1]) | (beside[:, 0] & inside[:, 1])
+
+
 class ScriptedPolicy(TensorDictModuleBase):
     """A simple hand-written team for ``task``, playing ``group``.
 
@@ -114,8 +138,15 @@ class ScriptedPolicy(TensorDictModuleBase):
       ``wall_weight``; 0 drops the wall term).
 
     Moves that leave the playable interior ``1 .. map_size - 2`` or land on the target are
-    never chosen; remaining ties are broken at random (``generator``) when ``tie_noise > 0``.
-    Dead agents and agents with no living enemy stay in place.
+    never chosen; remaining ties are broken at random (``generator``) when ``tie_noise > 0``,
+    else go to the first in action order. Dead agents and agents with no living enemy stay
+    in place.
+
+    ``step`` limits the candidate moves: ``"any"`` (default) every move of the table,
+    ``"king"`` the 8 single-cell steps (orthogonal and diagonal) and stay, ``"rook"`` the 4
+    orthogonal single-cell steps and stay. ``attack_cells="edge"`` limits the attacks to the
+    attack cells sharing an edge with the body (a 1x1 agent's 4 neighbours; all 8 of a 2x2
+    predator's); ``"all"`` (default) uses every attack cell.
 
     With ``unstick`` (default) the policy remembers the positions of the previous call: an
     attacker whose move left it in place attacks the cell towards its target unless a
@@ -142,10 +173,16 @@ class ScriptedPolicy(TensorDictModuleBase):
         unstick: bool = True,
         approach: str = "reach",
         wall_weight: float = 0.01,
+        step: str = "any",
+        attack_cells: str = "all",
     ) -> None:
         super().__init__()
         if approach not in ("reach", "body"):
             raise ValueError(f"approach must be 'reach' or 'body', got {approach!r}")
+        if step not in _STEP_LIMIT:
+            raise ValueError(f"step must be one of {list(_STEP_LIMIT)}, got {step!r}")
+        if attack_cells not in ("all", "edge"):
+            raise ValueError(f"attack_cells must be 'all' or 'edge', got {attack_cells!r}")
         if task not in TASK_GROUPS:
             raise ValueError(f"unknown task {task!r}; expected one of {list(TASK_GROUPS)}")
         groups = TASK_GROUPS[task]
@@ -166,10 +203,17 @@ class ScriptedPolicy(TensorDictModuleBase):
         self.unstick = bool(unstick)
         self.approach = approach
         self.wall_weight = float(wall_weight)
+        self.step = step
+        self.attack_cells = attack_cells
         self._prev: tuple[torch.Tensor, torch.Tensor] | None = None
         self.register_buffer("_moves", torch.tensor(self.table.moves, dtype=torch.int64))
+        self.register_buffer("_allowed", _step_allowed(self._moves, step))
         attacks = torch.tensor(self.table.attacks, dtype=torch.int64).reshape(-1, 2)
         self.register_buffer("_attacks", attacks)
+        edge = _edge_cells(attacks, self.table.width)
+        self.register_buffer(
+            "_attack_ok", edge if attack_cells == "edge" else torch.ones_like(edge)
+        )
         self.in_keys = [
             (group, "position"),
             (group, "mask"),
@@ -220,7 +264,7 @@ class ScriptedPolicy(TensorDictModuleBase):
         has_attacks = attacks.shape[0] > 0
         if has_attacks:
             # attack if an enemy's body covers an attack cell
-            hit = covered_attack_cells(pos, attacks, epos, emask, we)  # [B, n, na]
+            hit = covered_attack_cells(pos, attacks, epos, emask, we) & self._attack_ok
             can_hit = hit.any(-1)
             attack = self.table.attack_base + hit.float().argmax(-1)
         # otherwise move towards the nearest enemy
@@ -236,8 +280,8 @@ class ScriptedPolicy(TensorDictModuleBase):
             gap = _block_gap(new, w, target, we)  # [B, n, nm]
         blocked = _overlap(new, w, target, we)
         score = gap + self._noise(gap.shape, gap.device)
-        score = score.masked_fill(blocked | ~self._in_bounds(new), float("inf"))
-        move = score.argmin(-1)
+        barred = blocked | ~self._in_bounds(new) | ~self._allowed
+        move = score.masked_fill(barred, float("inf")).argmin(-1)
         if not has_attacks:
             return move, torch.zeros_like(move, dtype=torch.bool), target
         return torch.where(can_hit, attack, move), can_hit, target
@@ -277,7 +321,8 @@ class ScriptedPolicy(TensorDictModuleBase):
         dist = dist.masked_fill(~emask[:, None, None, :], float("inf")).amin(-1)  # [B, n, nm]
         wall = torch.minimum(new - 1, (self.map_size - 2) - new).amin(-1).clamp(max=3).float()
         score = dist + self.wall_weight * wall + self._noise(dist.shape, dist.device)
-        score = score.masked_fill((dist == 0) | ~self._in_bounds(new), -float("inf"))
+        barred = (dist == 0) | ~self._in_bounds(new) | ~self._allowed
+        score = score.masked_fill(barred, -float("inf"))
         return score.argmax(-1)
 
     # ----------------------------------------------------------------- forward
@@ -310,12 +355,22 @@ class ChaserPolicy(ScriptedPolicy):
     """A plain chasing team, the rung between :class:`RandomPolicy` and
     :class:`ScriptedPolicy`.
 
-    Attackers (battle agents, predators) attack an enemy covering one of their attack cells
-    (the first in action order), else take the move that minimises the body-to-body distance
-    to the nearest enemy: no look-ahead to the attack cells, no unsticking memory. Prey take
-    the move that maximises the distance to the closest predator, with no wall term. Moves
-    out of the playable interior or onto the target are never chosen, as for
-    :class:`ScriptedPolicy`, whose other arguments it takes.
+    Attackers (battle agents, predators) attack an adjacent enemy, one covering an attack
+    cell that shares an edge with the body (``attack_cells="edge"``: a battle agent's 4
+    neighbours, not the diagonal ones; all 8 attack cells of a 2x2 predator), the first in
+    action order; else they take the single-cell step (``step="king"``: the 8 unit moves)
+    that most reduces the body-to-body distance to the nearest enemy. Prey take the
+    single-cell step that most increases the distance to the closest predator. No look-ahead
+    to the attack cells, no unsticking memory, no wall term and no tie noise: ties go to the
+    first move in action order, so the team is deterministic.
+    Moves out of the playable interior or onto the target are never chosen, as for
+    :class:`ScriptedPolicy` (``generator`` is accepted for the same signature, unused).
+
+    Measured on battle (greedy, sides swapped halfway, 100 rounds, seeds 0 and 1; README
+    "Fixed opponents"): ``scripted`` beats it 100/100 and 99/100 (Wilson lower bounds 0.96,
+    0.95), it beats ``random`` 100/100 twice; its attack accuracy is 100%. The edge-only
+    attacks are what put it below ``scripted``: with all 8 attack cells the same single-step
+    chaser beats ``scripted`` (36 of 40 rounds).
 
     >>> policy = ChaserPolicy("battle", "red")             # doctest: +SKIP
     """
@@ -326,21 +381,24 @@ class ChaserPolicy(ScriptedPolicy):
         group: str,
         map_size: int = 28,
         generator: torch.Generator | None = None,
-        tie_noise: float = 1e-3,
         table: ActionTable | None = None,
         enemy_width: int | None = None,
+        step: str = "king",
+        attack_cells: str = "edge",
     ) -> None:
         super().__init__(
             task,
             group,
             map_size=map_size,
             generator=generator,
-            tie_noise=tie_noise,
+            tie_noise=0.0,
             table=table,
             enemy_width=enemy_width,
             unstick=False,
             approach="body",
             wall_weight=0.0,
+            step=step,
+            attack_cells=attack_cells,
         )
 
 
