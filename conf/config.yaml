@@ -3,8 +3,8 @@ defaults:
   - env: battle
   - algo: gamfq
   - logger: wandb
+  - _self_          # before train: a train preset (train=paper) may override algo options
   - train: default
-  - _self_
 
 # the training default adds the view grid to every algorithm's input (docs/learning.md: it is
 # what lets a team aim its attacks); algo.view_grid=false goes back to the feature vector

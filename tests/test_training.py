@@ -257,3 +257,12 @@ def test_snapshots_are_small_and_loadable_by_name(tmp_path):
     assert set(loaded.agents) == {"red", "blue"}
     with pytest.raises(RunError, match="epNNNNN"):
         load_run(run_dir, "ep-x")
+
+
+def test_paper_preset_restores_the_papers_settings():
+    cfg = compose_config(["train=paper", "algo=gamfq"])
+    assert cfg.train.episodes == 2000 and cfg.train.shared_network is False
+    assert cfg.algo.lr == 1e-4 and cfg.algo.recurrent and cfg.algo.target == "boltzmann"
+    assert not cfg.algo.view_grid and not cfg.env.view_grid
+    default = compose_config(["algo=gamfq"])
+    assert default.algo.view_grid and default.env.view_grid and default.algo.lr == 5e-4

@@ -1,6 +1,18 @@
-# The paper's schedule (Table 1, NOTES §4): 2000 episodes, lr 1e-4 is in algo/.
+# @package _global_
+# The paper's settings (Table 1, NOTES §4): its 2000-episode schedule and the algorithm
+# options the project's defaults changed (docs/learning.md); `python scripts/train.py train=paper`.
 defaults:
-  - base_train
+  - base_train@train
   - _self_
-episodes: 2000
-exploration_episodes: 300
+train:
+  episodes: 2000
+  exploration_episodes: 300
+  shared_network: false
+  batch_size: 32
+algo:
+  recurrent: true
+  view_grid: false
+  lr: 1.0e-4
+  target: boltzmann
+  temperature_start: 1.0
+  temperature_end: 0.05
