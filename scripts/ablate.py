@@ -31,19 +31,27 @@ sys.path.insert(0, str(ROOT))
 STUDIES: dict[str, dict[str, list[str]]] = {
     "learning": {
         "base": [],
+        "paper_kill_reward": ["env.kill_reward=200"],
         "no_shared": ["train.shared_network=false"],
         "no_view": ["algo.view_grid=false", "env.view_grid=false"],
+        "conv_view": ["algo.view_encoder=conv"],
         "lstm": ["algo.recurrent=true"],
         "lr_1e-4": ["algo.lr=1e-4"],
         "boltzmann_target": ["algo.target=boltzmann"],
         "boltzmann_explore": ["algo.temperature_start=1.0", "algo.temperature_end=0.05"],
         "batch_32": ["train.batch_size=32"],
-        "conv_view": ["algo.view_encoder=conv"],
-        "tau_0.05": ["algo.tau=0.05"],
-        "replay_4": ["train.replay_ratio=4"],
         "n_step_5": ["train.n_step=5"],
-        "kill_reward_5": ["env.kill_reward=5", "algo.reward_scale=0.2"],
+        "tau_0.05": ["algo.tau=0.05"],
         "gamma_0.9": ["algo.gamma=0.9"],
+    },
+    # the same changes measured first with the paper's kill reward of 200 (before the reward
+    # was found to matter): every variant lost every round to chaser and scripted
+    "learning_kill200": {
+        "base": [],
+        "no_shared": ["train.shared_network=false"],
+        "no_view": ["algo.view_grid=false", "env.view_grid=false"],
+        "tau_0.05": ["algo.tau=0.05"],
+        "n_step_5": ["train.n_step=5"],
     },
 }
 # the learning study's base: the recipe of docs/learning.md, spelled out so the study does not
@@ -60,8 +68,17 @@ RECIPE = [
     "algo.temperature_end=0",
     "train.shared_network=true",
     "train.batch_size=20",
+    "env.kill_reward=5",
 ]
-STUDY_BASE: dict[str, list[str]] = {"learning": [*RECIPE, "train.episodes=150"]}
+STUDY_BASE: dict[str, list[str]] = {
+    "learning": [*RECIPE, "train.episodes=150"],
+    "learning_kill200": [
+        *RECIPE[:-1],
+        "env.kill_reward=200",
+        "algo.reward_scale=0.01",
+        "train.episodes=150",
+    ],
+}
 LADDER = ("random", "chaser", "scripted")
 
 

@@ -11,7 +11,7 @@ view_grid: ${algo.view_grid}  # also emit (g, "view") [B, n, C, H, W]; follows a
 n_red: 25               # red agents
 n_blue: 25              # blue agents
 agent_size: 1           # body side; the paper text says 2x2, the reference code (default) 1x1
-kill_reward: 200.0      # reward for killing an enemy
+kill_reward: 5.0         # training default: MAgent2's built-in battle value (docs/learning.md); the paper's Multibattle pays 200
 step_reward: -0.005     # reward every step
 dead_penalty: -0.1      # reward on dying
 attack_penalty: -0.1    # reward for any attack (attacking empty cells)

@@ -42,8 +42,11 @@ class QAlgorithmConfig:
             ``gamfq_trl.modules.exploration``).
         epsilon_start, epsilon_end: epsilon-uniform mixing schedule.
         grad_clip: max gradient norm.
-        reward_scale: rewards are multiplied by this in the TD target (kills pay 200;
-            NOTES §7 found /100 with a Huber loss the most robust).
+        reward_scale: rewards are multiplied by this in the TD target; ``None`` (default):
+            one over the task's largest event reward (the kill reward on battle, food on
+            battle_gathering, a prey kill on predator_prey), so the largest reward is 1 (NOTES
+            §7 found scaled rewards with a Huber loss the most robust). See
+            :func:`resolve_reward_scale`.
     """
 
     hidden: int = 64
@@ -60,7 +63,7 @@ class QAlgorithmConfig:
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     grad_clip: float = 10.0
-    reward_scale: float = 0.01
+    reward_scale: float | None = None
 
     def __post_init__(self) -> None:
         """Reject values that cannot work, with a one-line message naming the option."""
@@ -96,11 +99,21 @@ class QAlgorithmConfig:
             "a finite number > 0",
         )
         _check(
-            math.isfinite(self.reward_scale) and self.reward_scale > 0,
+            self.reward_scale is None
+            or (math.isfinite(self.reward_scale) and self.reward_scale > 0),
             "reward_scale",
             self.reward_scale,
-            "a finite number > 0",
+            "null (auto) or a finite number > 0",
         )
+
+
+def resolve_reward_scale(env: Any, cfg: QAlgorithmConfig) -> float:
+    """``cfg.reward_scale``, or for ``None`` one over the largest event reward of ``env``'s
+    task (``env.task.reward_scale``; 1.0 for an env without a task definition)."""
+    if cfg.reward_scale is not None:
+        return float(cfg.reward_scale)
+    task = getattr(env, "task", None)
+    return 1.0 / float(task.reward_scale) if task is not None else 1.0
 
 
 def _check(ok: bool, name: str, value: Any, allowed: str) -> None:

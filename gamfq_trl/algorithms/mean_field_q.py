@@ -13,6 +13,7 @@ from gamfq_trl.algorithms.base import (
     finish_agent,
     make_selector,
     prev_action_keys,
+    resolve_reward_scale,
 )
 from gamfq_trl.modules import QHead
 from gamfq_trl.objectives import MeanFieldDQNLoss
@@ -51,7 +52,7 @@ def build_q_agent(
         loss_function=cfg.loss_function,
         target=cfg.target,
         temperature=cfg.temperature_start,
-        reward_scale=cfg.reward_scale,
+        reward_scale=resolve_reward_scale(env, cfg),
         group=group,
         **(loss_options or {}),
     )

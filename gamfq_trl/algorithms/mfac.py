@@ -18,6 +18,7 @@ from gamfq_trl.algorithms.base import (
     build_trunk,
     finish_agent,
     prev_action_keys,
+    resolve_reward_scale,
 )
 from gamfq_trl.modules import ActorHead, BoltzmannActionSelector, MeanActionAggregator, QHead
 from gamfq_trl.objectives import MeanFieldActorCriticLoss
@@ -62,7 +63,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
         temperature=cfg.actor_temperature,
         value_coef=cfg.value_coef,
         entropy_coef=cfg.entropy_coef,
-        reward_scale=cfg.reward_scale,
+        reward_scale=resolve_reward_scale(env, cfg),
         loss_function=cfg.loss_function,
         group=group,
     )
