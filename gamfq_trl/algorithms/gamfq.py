@@ -112,7 +112,13 @@ def gate_modules(
     features = [(group, "node_feature")] + ([(group, "message")] if gate.own_message else [])
     return [
         MessageEncoder(
-            cfg.hidden, cfg.gat_hidden, group=group, in_keys=[trunk_state_key(group, cfg)]
+            cfg.hidden,
+            cfg.gat_hidden,
+            group=group,
+            # the gate's own loss terms (score function, budget) train the attention only:
+            # measured, they left the shared encoder unable to learn to fight (docs/learning.md)
+            detach_input=gate.estimator == "score_function" or gate.budget,
+            in_keys=[trunk_state_key(group, cfg)],
         ),
         GATScheduler(cfg.gat_hidden, cfg.gat_hidden, cfg.gat_heads, group=group),
         HardAttention(

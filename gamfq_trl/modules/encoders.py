@@ -95,11 +95,18 @@ class ObservationEncoder(TensorDictModule):
         )
 
 
+class _StopGradient(nn.Module):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x.detach()
+
+
 class MessageEncoder(TensorDictModule):
     """Message encoder ``m_j = e(h_j)`` (paper Eq. 11): a linear layer and ReLU on the LSTM
     hidden state.
 
-    Reads ``(group, "hidden")``, writes ``(group, "message")``.
+    Reads ``(group, "hidden")``, writes ``(group, "message")``. With ``detach_input`` no
+    gradient flows back into the agent state: what trains the message (and the attention
+    after it) then stays out of the encoder the Q head reads.
 
     Example:
         >>> import torch
@@ -116,11 +123,13 @@ class MessageEncoder(TensorDictModule):
         dim: int = 64,
         *,
         group: str = "agents",
+        detach_input: bool = False,
         in_keys: list[NestedKey] | None = None,
         out_keys: list[NestedKey] | None = None,
     ) -> None:
+        layers: list[nn.Module] = [_StopGradient()] if detach_input else []
         super().__init__(
-            nn.Sequential(nn.Linear(hidden, dim), nn.ReLU()),
+            nn.Sequential(*layers, nn.Linear(hidden, dim), nn.ReLU()),
             in_keys=in_keys or [(group, "hidden")],
             out_keys=out_keys or [(group, "message")],
         )
