@@ -317,3 +317,18 @@ def test_gat_and_attention_batched_equal_per_world():
             one = att(gat(td[b : b + 1].clone()))
             for key in ("node_feature", "gat_weight", "gate", "gate_logit"):
                 torch.testing.assert_close(one[G, key][0], both[G, key][b], msg=key)
+
+
+def test_message_encoder_detach_blocks_the_gradient_and_keeps_parameter_names():
+    from gamfq_trl.modules import MessageEncoder
+
+    plain, detached = (
+        MessageEncoder(8, 4, group="g"),
+        MessageEncoder(8, 4, group="g", detach_input=True),
+    )
+    assert list(plain.state_dict()) == list(detached.state_dict())  # checkpoints stay loadable
+    for enc, grad in ((plain, True), (detached, False)):
+        h = torch.randn(3, 5, 8, requires_grad=True)
+        out = enc(TensorDict({"g": {"hidden": h}}, [3]))["g", "message"]
+        out.sum().backward()
+        assert (h.grad is not None and h.grad.abs().sum() > 0) == grad

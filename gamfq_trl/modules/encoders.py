@@ -95,9 +95,16 @@ class ObservationEncoder(TensorDictModule):
         )
 
 
-class _StopGradient(nn.Module):
+class _MessageNet(nn.Sequential):
+    """Linear + ReLU (parameter names as a plain ``nn.Sequential``), optionally on a
+    detached input."""
+
+    def __init__(self, hidden: int, dim: int, detach_input: bool) -> None:
+        super().__init__(nn.Linear(hidden, dim), nn.ReLU())
+        self.detach_input = detach_input
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x.detach()
+        return super().forward(x.detach() if self.detach_input else x)
 
 
 class MessageEncoder(TensorDictModule):
@@ -127,9 +134,8 @@ class MessageEncoder(TensorDictModule):
         in_keys: list[NestedKey] | None = None,
         out_keys: list[NestedKey] | None = None,
     ) -> None:
-        layers: list[nn.Module] = [_StopGradient()] if detach_input else []
         super().__init__(
-            nn.Sequential(*layers, nn.Linear(hidden, dim), nn.ReLU()),
+            _MessageNet(hidden, dim, detach_input),
             in_keys=in_keys or [(group, "hidden")],
             out_keys=out_keys or [(group, "message")],
         )

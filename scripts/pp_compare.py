@@ -1,0 +1,106 @@
+"""Predator-prey against the fixed teams, in the terms that mean something there (issue 10
+point 4): the fraction of prey caught by a run's predators against a fixed prey team,
+compared with the fixed predators' own catch against the same prey; and the fraction of prey
+a run's prey keep alive against fixed predators, compared with the fixed prey's.
+
+    python scripts/pp_compare.py RUN [--opponent scripted] [--rounds 100]
+
+Face-off win rates say little on this task (prey cannot attack, so predators never die and
+the side-swapped rate caps at 0.5; README "Evaluation"). Prints means with 95% intervals
+(normal approximation over rounds) and writes ``<RUN>/pp_compare_<opponent>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import torch
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run", help="a predator_prey training run directory")
+    p.add_argument("--which", default="final", help="final | best | last | epNNNNN")
+    p.add_argument("--opponent", default="scripted", help="chaser | scripted | random")
+    p.add_argument("--rounds", type=int, default=100, help="rounds per face-off (both halves)")
+    p.add_argument("--seed", type=int, default=0)
+    return p.parse_args(argv)
+
+
+def mean_ci(values: list[float]) -> dict[str, float]:
+    """Mean and a normal-approximation 95% interval over rounds."""
+    n = len(values)
+    m = sum(values) / n
+    sd = math.sqrt(sum((v - m) ** 2 for v in values) / max(1, n - 1))
+    half = 1.96 * sd / math.sqrt(n)
+    return {"mean": m, "low": m - half, "high": m + half, "n": n}
+
+
+def prey_fractions(records: list[dict], prey_side: str, n_prey: int) -> list[float]:
+    """Per round, the fraction of prey alive at the end for the rounds where ``prey_side``
+    (``side1`` / ``side2``) played the prey."""
+    out = []
+    for r in records:
+        side1_prey = r["side1_group"] == "prey"
+        if (prey_side == "side1") == side1_prey:
+            out.append(float(r[f"{prey_side}_survivors"]) / n_prey)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Play the three face-offs and print the comparison."""
+    args = parse_args(argv)
+    torch.set_num_threads(1)
+    from gamfq_trl.evaluation.faceoff import faceoff
+    from gamfq_trl.evaluation.runs import RunError, load_run
+
+    try:
+        run = load_run(args.run, args.which)
+        if run.task != "predator_prey":
+            raise RunError(f"{args.run}: task {run.task!r}, not predator_prey")
+    except (RunError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    n_prey = int(run.env_options.get("n_prey", 20))
+    ours = faceoff(run, args.opponent, rounds=args.rounds, seed=args.seed, progress=False)
+    fixed = faceoff(
+        args.opponent,
+        args.opponent,
+        rounds=args.rounds,
+        seed=args.seed,
+        progress=False,
+        task="predator_prey",
+        task_options={k: v for k, v in run.env_options.items() if k != "view_grid"},
+    )
+    # ours as predators: prey are side 2; ours as prey: side 1
+    caught_ours = [1 - f for f in prey_fractions(ours.records, "side2", n_prey)]
+    kept_ours = prey_fractions(ours.records, "side1", n_prey)
+    fixed_prey = prey_fractions(fixed.records, "side2", n_prey) + prey_fractions(
+        fixed.records, "side1", n_prey
+    )
+    caught_fixed = [1 - f for f in fixed_prey]
+    out = {
+        "run": str(args.run),
+        "which": args.which,
+        "opponent": args.opponent,
+        "caught_by_our_predators": mean_ci(caught_ours),
+        "caught_by_fixed_predators": mean_ci(caught_fixed),
+        "kept_by_our_prey": mean_ci(kept_ours),
+        "kept_by_fixed_prey": mean_ci(fixed_prey),
+    }
+    for key in list(out)[3:]:
+        v = out[key]
+        print(f"{key:28s} {v['mean']:.3f} (95% {v['low']:.3f}-{v['high']:.3f}, n={v['n']})")
+    path = Path(args.run) / f"pp_compare_{args.opponent}.json"
+    path.write_text(json.dumps(out, indent=1))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
