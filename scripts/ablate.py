@@ -9,7 +9,7 @@ Each run lives in ``<root>/<variant>/s<seed>`` (default root ``runs/ablate/<stud
 with ``checkpoints/final.pt`` is not trained again, a run with only ``last.pt`` resumes, and a
 face-off whose JSON exists is not played again, so rerunning the command after a cut session
 continues where it stopped. The table (``<out>/<study>.csv`` and ``.md``) has one row per
-variant: seeds, win rates against each rung with Wilson 95% intervals over all rounds of all
+variant, pooling every scored seed found under its folder: seeds, win rates against each rung with Wilson 95% intervals over all rounds of all
 seeds, attack accuracy, training wall time.
 """
 
@@ -221,8 +221,14 @@ def main(argv: list[str] | None = None) -> int:
             fut.result()
     if args.train_only:
         return 0
+    # the table pools every scored seed of a variant, also those of earlier invocations
     for v in runs:
-        runs[v].sort()
+        scored = [
+            d
+            for d in (root / v).glob("s*")
+            if all((d / "faceoffs" / f"vs_{o}.json").exists() for o in opponents)
+        ]
+        runs[v] = sorted(set(runs[v]) | set(scored))
     rows = summarise(args.study, runs, opponents, Path(args.out))
     print((Path(args.out) / f"{args.study}.md").read_text())
     return 0 if rows else 1
