@@ -44,6 +44,12 @@ STUDIES: dict[str, dict[str, list[str]]] = {
         "tau_0.05": ["algo.tau=0.05"],
         "gamma_0.9": ["algo.gamma=0.9"],
     },
+    # GAMFQ's gate on battle (issue 11): the default score_budget gate against the paper's
+    # straight-through one, on the learning study's recipe
+    "gate": {
+        "base": [],
+        "paper_gate": ["algo.gate=paper"],
+    },
     # the same changes measured first with the paper's kill reward of 200 (before the reward
     # was found to matter): every variant lost every round to chaser and scripted
     "learning_kill200": {
@@ -72,6 +78,7 @@ RECIPE = [
 ]
 STUDY_BASE: dict[str, list[str]] = {
     "learning": [*RECIPE, "train.episodes=150"],
+    "gate": ["algo=gamfq", *RECIPE[1:], "train.episodes=150"],
     "learning_kill200": [
         *RECIPE[:-1],
         "env.kill_reward=200",
