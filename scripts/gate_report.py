@@ -53,9 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     ga, gb = base.group_names[:2]
     pa, prim_a = run.group_policy(base, ga)
     pb, prim_b = opp.group_policy(base, gb)
-    primers = [p.clone() for p in prim_a + (prim_b if opp is not run else [])]
-    if opp is run:
-        primers = [p.clone() for p in run.group_policy(base, gb)[1]] + primers
+    primers = [p.clone() for p in prim_a + prim_b]
     env = TransformedEnv(base, Compose(*primers)) if primers else base
     by_dist: dict[int, list[float]] = {}
     by_contact: dict[bool, list[float]] = {False: [], True: []}

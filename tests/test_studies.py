@@ -11,16 +11,10 @@ from conftest import ROOT, TINY, compose_config
 
 from gamfq_trl.training import train
 
+# the tiny run of conftest.TINY as extra overrides of a study (the study sets the rest)
 TINY_SCRIPT_ENV = [
-    "env.n_red=4",
-    "env.n_blue=4",
-    "env.map_size=16",
-    "env.max_steps=20",
-    "train.episodes=2",
-    "train.warmup_steps=10",
-    "train.steps_per_batch=10",
-    "train.checkpoint_buffer=false",
-]
+    o for o in TINY if o.startswith(("env.", "train.episodes", "train.warmup", "train.steps"))
+] + ["train.checkpoint_buffer=false"]
 
 
 def _script(name: str):

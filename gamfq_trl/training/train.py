@@ -94,11 +94,6 @@ def snapshot_name(episode: int) -> str:
     return f"ep{episode:05d}.pt"
 
 
-def gamma_of(cfg: DictConfig) -> float:
-    """The algorithm's discount (what the n-step returns are summed with)."""
-    return float(cfg.algo.gamma)
-
-
 def use_shared_network(cfg: DictConfig) -> bool:
     """``train.shared_network``, with ``null`` (the default) meaning: on for tasks whose two
     groups are the same agent type (battle tasks), unless an opponent pool is used."""
@@ -340,7 +335,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             learners = {g: a for g, a in agents.items() if g != snapshot_group}
             replay = batch
             if int(t.n_step) > 1 and buffers:
-                replay = n_step_transitions(batch, list(agents), int(t.n_step), gamma_of(cfg))
+                replay = n_step_transitions(
+                    batch, list(agents), int(t.n_step), float(cfg.algo.gamma)
+                )
             for g in learners:
                 owner = agents[g].shared_with or g
                 if owner in buffers:
