@@ -402,7 +402,7 @@ PINNED = {
     "battle": "75cfd72542d4d8d7",
     "battle_gathering": "05610654d506aba3",
     "predator_prey": "8f03dff4b99d47e3",
-    "battle_view_all": "863046da88aaec3f",
+    "battle_view_all": "8bd8f57c9121809c",  # re-pinned: reset views now filled
     "collector": "b0cabda4cc66a902",
 }
 
@@ -609,3 +609,32 @@ def test_world_state_round_trip_continues_exactly(task):
         (v == other.get_world_state()["arrays"][k]).all()
         for k, v in env.get_world_state()["arrays"].items()
     )
+
+
+def test_reset_view_shows_both_teams():
+    # the first observation's view grid used to be all zeros (cleared after it was read)
+    env = make_env(task="battle", view_grid=True, seed=0, map_size=16, n_red=4, n_blue=4)
+    td = env.reset()
+    view = td["red", "view"][0]  # [n, C, H, W]: wall, own, own hp, enemy, enemy hp
+    assert view[:, 1].sum() >= 4  # every agent sees at least itself
+    assert view[:, 3].sum() > 0  # on a 16-cell map some red agent sees a blue one
+
+
+@pytest.mark.parametrize(
+    "task,extra", [("battle", 2), ("battle_gathering", 3), ("predator_prey", 2)]
+)
+def test_minimap_adds_one_channel_per_group(task, extra):
+    plain = make_env(task=task, view_grid=True, seed=0).reset()
+    mini = make_env(task=task, view_grid=True, minimap=True, seed=0).reset()
+    for key in plain.keys(True, True):
+        if key[-1] != "view":
+            continue
+        assert mini[key].shape[-3] == plain[key].shape[-3] + extra
+        if key[0] not in ("red", "predator"):  # other groups' channel order differs by group
+            continue
+        # channels: wall, then per group presence, hp (, minimap), own group first; a minimap
+        # covers the whole map, so every agent sees the other team there, in view or not
+        other_minimap = mini[key][0, :, 6].flatten(1)
+        assert (other_minimap.sum(1) > 0).all()
+        other_in_view = plain[key][0, :, 3].flatten(1)  # the other team's presence
+        assert (other_in_view.sum(1) == 0).any()  # some agents do not see it without

@@ -227,6 +227,9 @@ class MAgentBatchedEnv(EnvBase):
         self._alive[b] = False
         self._pos[b] = -1
         self._hp[b] = 0.0
+        if self.task.view_grid:
+            for g in self.group_names:
+                self._views[g][b] = 0.0
         for i, (h, pos) in enumerate(zip(handles, placement)):
             w.add_agents(h, method="custom", pos=pos)
             ids = w.get_agent_id(h)
@@ -237,13 +240,12 @@ class MAgentBatchedEnv(EnvBase):
             lut[ids] = col0 + np.arange(len(ids))
             self._lut[b].append(lut)
             self._cols[b].append(lut[ids])
+        # read after every group is placed, so the first views show the other groups too
+        for i, h in enumerate(handles):
             self._read_group(b, i, h, self._cols[b][i])
         self._prev[b] = -1
         self._last_rew[b] = 0.0
         self._t[b] = 0
-        if self.task.view_grid:
-            for g in self.group_names:
-                self._views[g][b] = 0.0
 
     def _read_group(self, b: int, i: int, h: Any, cols: np.ndarray) -> np.ndarray:
         """Read pos, alive and hp of engine group ``i`` into the state; return alive."""

@@ -45,6 +45,10 @@ class TaskConfig:
         neighborhood: ``"team"`` (neighbour indices into the own group) or ``"all"``
             (indices into the concatenation of all groups).
         view_grid: also emit the MAgent2 view grid as ``(g, "view")``.
+        minimap: add MAgent2's minimap channels to the view grid (one per group: a coarse
+            density map of the whole battlefield scaled onto the view window), as MAgent's
+            built-in battle configuration, which the MFQ/MFAC authors' code used, does. It
+            tells an agent where the other team is when nobody is within R.
     """
 
     name: ClassVar[str] = ""
@@ -58,6 +62,7 @@ class TaskConfig:
     num_envs: int = 1
     neighborhood: str = "team"
     view_grid: bool = False
+    minimap: bool = False
 
     def __post_init__(self) -> None:
         _check_int("map_size", self.map_size, 12, "an int >= 12")
@@ -113,7 +118,7 @@ class TaskConfig:
     def _base_config(self, seed: int | None) -> gw.Config:
         cfg = gw.Config()
         cfg.set({"map_width": self.map_size, "map_height": self.map_size})
-        cfg.set({"minimap_mode": False, "embedding_size": 10})
+        cfg.set({"minimap_mode": bool(self.minimap), "embedding_size": 10})
         if seed is not None:
             cfg.set({"seed": int(seed)})
         return cfg
