@@ -154,10 +154,8 @@ class GroupAgent:
     shared_with: str | None = None
 
     def set_progress(self, fraction: float) -> None:
-        """Anneal exploration; keep the loss's Boltzmann target temperature in sync."""
+        """Anneal exploration (a Q loss built with ``selector=`` follows its temperature)."""
         self.selector.set_progress(fraction)
-        if hasattr(self.loss, "temperature"):
-            self.loss.temperature = self.selector.temperature
 
     def modules(self) -> nn.ModuleDict:
         """The stateful parts, for checkpoints."""
@@ -185,9 +183,9 @@ def build_trunk(
     ]
     primers: list[Any] = []
     if cfg.recurrent:
-        lstm = MultiAgentLSTM(cfg.hidden, cfg.hidden, group=group)
+        lstm = MultiAgentLSTM(cfg.hidden, cfg.hidden, group=group, n_agents=env.n_agents[group])
         modules.append(lstm)
-        primers.append(lstm.make_primer(env.n_agents[group]))
+        primers.append(lstm.make_tensordict_primer())
     return modules, trunk_state_key(group, cfg), primers
 
 

@@ -51,7 +51,7 @@ def build_q_agent(
         gamma=cfg.gamma,
         loss_function=cfg.loss_function,
         target=cfg.target,
-        temperature=cfg.temperature_start,
+        selector=selector,
         reward_scale=resolve_reward_scale(env, cfg),
         group=group,
         **(loss_options or {}),

@@ -32,6 +32,7 @@ def build(env: Any, group: str, cfg: POMFQConfig) -> GroupAgent:
         n_samples=cfg.dirichlet_samples,
         prior=cfg.dirichlet_prior,
         prev_action_keys=prev_action_keys(env, group),
+        n_agents=env.n_agents[group],
     )
     return build_q_agent(env, group, cfg, [dirichlet])
 

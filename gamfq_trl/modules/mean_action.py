@@ -156,8 +156,9 @@ class DirichletMeanAction(TensorDictModule):
 
     Reads the previous actions, ``(group, "neighbor_index")``, ``(group, "neighbor_mask")`` and
     the carried counts ``(group, "dirichlet_counts")``; writes ``(group, "mean_action")`` and
-    ``("next", group, "dirichlet_counts")``. Add :meth:`make_primer` to the env so counts start
-    at zero every episode. Samples come from torch's global generator, seeded by the run (the
+    ``("next", group, "dirichlet_counts")``. Counts start at zero every episode through the
+    primer: :meth:`make_tensordict_primer` (with ``n_agents``; found by torchrl's collector with
+    ``auto_register_policy_transforms=True``) or :meth:`make_primer` added to the env. Samples come from torch's global generator, seeded by the run (the
     reference code's fixed sampler seed made POMFQ deterministic).
 
     Example:
@@ -180,7 +181,11 @@ class DirichletMeanAction(TensorDictModule):
         n_samples: int = 100,
         prior: float = 1.0,
         prev_action_keys: Sequence[NestedKey] | None = None,
+        n_agents: int | None = None,
     ) -> None:
+        if n_agents is not None and (isinstance(n_agents, bool) or n_agents < 1):
+            raise ValueError(f"DirichletMeanAction n_agents={n_agents!r} must be an int >= 1")
+        self.n_agents = n_agents
         if n_samples < 1:
             raise ValueError(f"DirichletMeanAction n_samples={n_samples} must be >= 1")
         if prior <= 0:
@@ -195,13 +200,25 @@ class DirichletMeanAction(TensorDictModule):
             out_keys=[(group, "mean_action"), ("next", group, "dirichlet_counts")],
         )
 
-    def make_primer(self, n_agents: int, reset_key: str = "_reset"):
-        """A ``TensorDictPrimer`` writing zero counts at every (partial) reset."""
+    def make_primer(self, n_agents: int | None = None, reset_key: str = "_reset"):
+        """A ``TensorDictPrimer`` writing zero counts for ``n_agents`` agents (default: the
+        constructor's) at every (partial) reset."""
         from torchrl.envs import TensorDictPrimer
 
+        n_agents = n_agents if n_agents is not None else self.n_agents
+        if n_agents is None:
+            raise ValueError(
+                f"DirichletMeanAction(group={self.group!r}) needs n_agents to build its primer: "
+                "pass n_agents= to the constructor or to make_primer"
+            )
         spec = Unbounded(shape=(n_agents, self.n_actions))
         return TensorDictPrimer(
             Composite({self.group: Composite(dirichlet_counts=spec, shape=(n_agents,))}),
             expand_specs=True,
             reset_key=reset_key,
         )
+
+    def make_tensordict_primer(self):
+        """torchrl's hook for modules with carried state: :meth:`make_primer` of the
+        constructor's ``n_agents``."""
+        return self.make_primer()

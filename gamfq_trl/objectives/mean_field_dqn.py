@@ -10,12 +10,60 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
-from torchrl.objectives.utils import distance_loss
+from torchrl.objectives.utils import ValueEstimators, distance_loss
+from torchrl.objectives.value import TD0Estimator
+from torchrl.objectives.value.functional import td0_return_estimate
 
-from gamfq_trl.modules.exploration import boltzmann_probs
+from gamfq_trl.modules.exploration import BoltzmannActionSelector, boltzmann_probs
 from gamfq_trl.objectives.common import GroupLoss
 
 TARGETS = ("boltzmann", "double", "max")
+
+
+class DiscountedTD0Estimator(TD0Estimator):
+    """torchrl's ``TD0Estimator`` that also takes a per-sample discount.
+
+    ``y = r + d (1 - terminated) v'`` with ``d`` read from ``("next", discount_key)`` when the
+    tensordict holds it (``gamma^k`` for the k-step transitions of
+    :func:`~gamfq_trl.training.nstep.n_step_transitions`), else ``gamma``. ``gamma`` is not
+    saved in the loss's state dict (it comes from the loss's arguments).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> est = DiscountedTD0Estimator(gamma=0.5, value_network=None, discount_key="d")
+        >>> td = TensorDict({"next": {"reward": torch.ones(2, 1),
+        ...     "terminated": torch.zeros(2, 1, dtype=torch.bool),
+        ...     "done": torch.zeros(2, 1, dtype=torch.bool), "d": torch.tensor([[0.5], [0.25]])}})
+        >>> est.value_estimate(td, next_value=torch.full((2, 1), 4.0)).squeeze(-1)
+        tensor([3., 2.])
+    """
+
+    def __init__(self, *, discount_key: NestedKey | None = None, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.discount_key = discount_key
+        self.register_buffer("gamma", self.gamma, persistent=False)
+
+    def value_estimate(
+        self,
+        tensordict: TensorDictBase,
+        target_params: TensorDictBase | None = None,
+        next_value: torch.Tensor | None = None,
+        **kwargs,
+    ) -> torch.Tensor:
+        """The TD(0) target; with a per-sample discount present, that discount is gamma."""
+        discount = None
+        if self.discount_key is not None:
+            discount = tensordict.get(("next", self.discount_key), None)
+        if discount is None:
+            return super().value_estimate(tensordict, target_params, next_value, **kwargs)
+        if next_value is None:
+            next_value = self._next_value(tensordict, target_params, kwargs=kwargs)
+        return td0_return_estimate(
+            gamma=discount,
+            next_state_value=next_value,
+            reward=tensordict.get(("next", self.tensor_keys.reward)),
+            terminated=tensordict.get(("next", self.tensor_keys.terminated)),
+        )
 
 
 class MeanFieldDQNLoss(GroupLoss):
@@ -28,17 +76,21 @@ class MeanFieldDQNLoss(GroupLoss):
     them). The target network is a delayed copy made with ``convert_to_functional``; update it
     with ``torchrl.objectives.SoftUpdate(loss, tau=0.005)``.
 
-    Target (Eq. 17): ``y = r + gamma (1 - terminated) v(s')`` with
+    Target (Eq. 17): ``y = r + gamma (1 - terminated) v(s')``, torchrl's TD(0) estimate
+    (``default_value_estimator = ValueEstimators.TD0``, built by :meth:`make_value_estimator`
+    as a :class:`DiscountedTD0Estimator`), fed a precomputed next value as ``DQNLoss``'s
+    double-DQN branch does:
 
     * ``target="boltzmann"`` (default, Eq. 17): ``v = sum_a pi(a | s', a~') Q_target(s', a, a~')``
-      where ``pi`` is the Boltzmann policy of the online network at ``self.temperature`` (the
-      acting temperature; the training loop keeps it in sync). ``temperature -> 0`` gives
-      double DQN.
+      where ``pi`` is the Boltzmann policy of the online network at :attr:`temperature`
+      (the acting temperature: pass ``selector=`` to follow a
+      :class:`~gamfq_trl.modules.BoltzmannActionSelector`). ``temperature -> 0`` gives double
+      DQN.
     * ``target="double"``: ``Q_target(s', argmax_a Q(s', a, a~'), a~')`` (the reference code).
     * ``target="max"``: ``max_a Q_target(s', a, a~')``.
 
-    We compute the target here rather than through torchrl's ``ValueEstimators`` because the
-    Boltzmann expectation of Eq. 17 is not one of them.
+    The next value is computed here because the Boltzmann expectation of Eq. 17 is not one of
+    torchrl's estimators, and the mean action ``a~'`` needs the whole network re-run.
 
     Agents are masked with the alive mask of the step they acted in (``(group, "mask")``);
     the death transition is kept as a real terminal transition.
@@ -62,6 +114,8 @@ class MeanFieldDQNLoss(GroupLoss):
         loss_function: ``"smooth_l1"`` (Huber, default), ``"l2"`` or ``"l1"``.
         target: one of ``"boltzmann"``, ``"double"``, ``"max"``.
         temperature: Boltzmann temperature for ``target="boltzmann"``.
+        selector: a :class:`~gamfq_trl.modules.BoltzmannActionSelector` whose (annealed)
+            temperature the target uses at every call, instead of ``temperature``.
         relative_temperature: the temperature is relative to the per-agent std of Q over
             actions, as in :class:`~gamfq_trl.modules.BoltzmannActionSelector`.
         reward_scale: rewards are multiplied by this (kill rewards of 200 are large).
@@ -92,6 +146,8 @@ class MeanFieldDQNLoss(GroupLoss):
         ...                  "terminated": torch.zeros(8, n, 1, dtype=torch.bool)}}}, [8])
         >>> out = loss(td)
         >>> out["loss"].backward()
+        >>> sorted(out.keys()) == sorted(loss.out_keys)
+        True
         >>> sorted(out.keys())
         ['loss', 'mean_q', 'target_mean']
     """
@@ -129,6 +185,7 @@ class MeanFieldDQNLoss(GroupLoss):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
     network_attr = "q_network"
     q_network: TensorDictModuleBase
     q_network_params: TensorDictParams
@@ -142,6 +199,7 @@ class MeanFieldDQNLoss(GroupLoss):
         loss_function: str = "smooth_l1",
         target: str = "boltzmann",
         temperature: float = 1.0,
+        selector: BoltzmannActionSelector | None = None,
         reward_scale: float = 1.0,
         relative_temperature: bool = True,
         delay_value: bool = True,
@@ -169,12 +227,81 @@ class MeanFieldDQNLoss(GroupLoss):
         self.gamma = gamma
         self.loss_function = loss_function
         self.target = target
-        self.temperature = temperature
+        # a plain attribute holder, so the selector is not registered as a sub-module
+        self._follow: tuple[BoltzmannActionSelector, ...] = (selector,) if selector else ()
+        self._temperature = float(temperature)
         self.relative_temperature = relative_temperature
         self.reward_scale = reward_scale
         if group is not None:
             self._set_group_keys(group)
         self.loss_mask_key = None  # we mask explicitly with the acting step's alive mask
+
+    @property
+    def temperature(self) -> float:
+        """The Boltzmann target's temperature: the selector's, when one was given."""
+        return self._follow[0].temperature if self._follow else self._temperature
+
+    @temperature.setter
+    def temperature(self, value: float) -> None:
+        if self._follow:
+            raise ValueError("this loss follows its selector's temperature; set it there")
+        self._temperature = float(value)
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The entries :meth:`forward` returns (``loss_gate_*`` when the gate terms are on)."""
+        keys = ["loss", "mean_q", "target_mean"]
+        if self.gate_prior_coef > 0:
+            keys.append("loss_gate_prior")
+        if self.gate_score_coef > 0:
+            keys.append("loss_gate_score")
+        return keys
+
+    @out_keys.setter
+    def out_keys(self, value: list[str]) -> None:
+        pass  # fixed by the options; LossModule's constructor assigns None
+
+    def make_value_estimator(
+        self, value_type: ValueEstimators | None = None, **hyperparams
+    ) -> MeanFieldDQNLoss:
+        """Build the value estimator: ``ValueEstimators.TD0`` (the only one; the next value
+        is always this loss's one-step Boltzmann / double / max value). ``gamma`` defaults
+        to the loss's and, when given, replaces it.
+
+        Example:
+            >>> from tensordict.nn import TensorDictModule
+            >>> from torchrl.objectives import ValueEstimators
+            >>> net = TensorDictModule(torch.nn.Linear(3, 4), [("red", "observation")],
+            ...     [("red", "action_value")])
+            >>> loss = MeanFieldDQNLoss(net, group="red")
+            >>> loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9).gamma
+            0.9
+            >>> loss.make_value_estimator(ValueEstimators.GAE)
+            Traceback (most recent call last):
+            ...
+            NotImplementedError: MeanFieldDQNLoss supports value_type TD0 only, got GAE
+        """
+        value_type = self.default_value_estimator if value_type is None else value_type
+        if value_type != ValueEstimators.TD0:
+            name = getattr(value_type, "name", value_type)
+            raise NotImplementedError(f"MeanFieldDQNLoss supports value_type TD0 only, got {name}")
+        gamma = float(hyperparams.pop("gamma", self.gamma))
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma={gamma} must be in [0, 1]")
+        self.gamma = gamma
+        self.value_type = value_type
+        self._value_estimator = DiscountedTD0Estimator(
+            gamma=gamma, value_network=None, discount_key=self.tensor_keys.discount, **hyperparams
+        )
+        self._forward_value_estimator_keys()
+        return self
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        est = self._value_estimator
+        if est is not None:
+            keys = self.tensor_keys
+            est.set_keys(reward=keys.reward, terminated=keys.terminated, done=keys.terminated)
+            est.discount_key = keys.discount
 
     def _q_values(self, td: TensorDictBase, params: TensorDictBase) -> torch.Tensor:
         return self._run_network(td, params).get(self.tensor_keys.action_value)
@@ -205,11 +332,15 @@ class MeanFieldDQNLoss(GroupLoss):
                 temperature = self.temperature if self.target == "boltzmann" else 0.0
                 probs = boltzmann_probs(next_q, temperature, relative=self.relative_temperature)
                 value = (probs * next_q_target).sum(-1, keepdim=True)
-            reward = next_td.get(self.tensor_keys.reward) * self.reward_scale
-            not_terminal = 1.0 - next_td.get(self.tensor_keys.terminated).to(reward.dtype)
-            discount = next_td.get(self.tensor_keys.discount, None)
-            discount = self.gamma if discount is None else discount
-            target = reward + discount * not_terminal * value
+            # what the TD(0) estimator reads: the scaled reward, the flags, the discount
+            keys = self.tensor_keys
+            view = TensorDict(batch_size=next_td.batch_size, device=next_td.device)
+            view.set(("next", keys.reward), next_td.get(keys.reward) * self.reward_scale)
+            view.set(("next", keys.terminated), next_td.get(keys.terminated))
+            discount = next_td.get(keys.discount, None)
+            if discount is not None:
+                view.set(("next", keys.discount), discount)
+            target = self.value_estimator.value_estimate(view, next_value=value)
         mask = tensordict.get(self.tensor_keys.mask).unsqueeze(-1)
         tensordict.set(
             self.tensor_keys.priority, (chosen - target).detach().pow(2) * mask, inplace=True
