@@ -209,7 +209,7 @@ class NeighborhoodTransform(Transform):
         for g in self.groups:
             if pos[g] is None or alive[g] is None:
                 key = (g, self.position_key) if pos[g] is None else (g, self.mask_key)
-                raise KeyError(f"NeighborhoodTransform: {key} is missing from the tensordict")
+                raise ValueError(f"NeighborhoodTransform: {key} is missing from the tensordict")
         if self.neighborhood == "all":
             pool_pos = torch.cat([pos[g] for g in self.groups], -2)
             pool_alive = torch.cat([alive[g] for g in self.groups], -1)
@@ -304,7 +304,7 @@ class MAgentMinimapPosition(Transform):
             alive = td.get((g, self.mask_key))
             if obs is None or alive is None:
                 key = (g, self.observation_key) if obs is None else (g, self.mask_key)
-                raise KeyError(
+                raise ValueError(
                     f"MAgentMinimapPosition: {key} is missing (wrap the env with "
                     "PettingZooWrapper(..., use_mask=True))"
                 )
@@ -383,7 +383,7 @@ class PreviousActionOneHot(Transform):
         for g, a in self.n_actions.items():
             alive = tensordict_reset.get((g, self.mask_key))
             if alive is None:
-                raise KeyError(
+                raise ValueError(
                     f"PreviousActionOneHot: {(g, self.mask_key)} is missing (wrap the env with "
                     "PettingZooWrapper(..., use_mask=True))"
                 )
@@ -398,7 +398,7 @@ class PreviousActionOneHot(Transform):
             acted = tensordict.get((g, self.mask_key))
             if action is None or acted is None:
                 key = (g, self.action_key) if action is None else (g, self.mask_key)
-                raise KeyError(f"PreviousActionOneHot: {key} is missing from the tensordict")
+                raise ValueError(f"PreviousActionOneHot: {key} is missing from the tensordict")
             if action.shape == (*acted.shape, a):
                 one_hot = action.float()  # already one-hot (a OneHot action spec)
             else:

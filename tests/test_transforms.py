@@ -88,7 +88,7 @@ def test_previous_action_handles_one_hot_and_missing_mask():
     td = TensorDict({"red": {"action": torch.eye(3)[[1, 2]], "mask": torch.tensor([1, 1]) > 0}})
     out = t._step(td, TensorDict({"red": {}}))
     assert torch.equal(out["red", "prev_action"], torch.eye(3)[[1, 2]])
-    with pytest.raises(KeyError, match="use_mask=True"):
+    with pytest.raises(ValueError, match="use_mask=True"):
         t._reset(TensorDict(), TensorDict({"red": {"observation": torch.zeros(2, 4)}}))
 
 
@@ -133,5 +133,5 @@ def test_stock_magent2_env_transforms():
 
 def test_minimap_position_needs_mask():
     t = MAgentMinimapPosition(15, groups=["red"])
-    with pytest.raises(KeyError, match="use_mask=True"):
+    with pytest.raises(ValueError, match="use_mask=True"):
         t(TensorDict({"red": {"observation": torch.zeros(2, 13, 13, 9)}}))

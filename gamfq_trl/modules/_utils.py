@@ -5,9 +5,34 @@ from __future__ import annotations
 import torch
 
 
+def check_neighbor_index(index: torch.Tensor, pool: int) -> None:
+    """Raise a one-line ``ValueError`` unless ``index`` is a usable ``[*B, n, K]`` neighbour
+    index into ``pool`` agents: integer, ``K >= 1`` and every entry in ``[0, pool)``.
+
+    Unused slots must hold a valid index (the convention is the agent's own index, with
+    ``neighbor_mask`` False): ``-1`` or ``pool`` would silently read another world's agent
+    once the worlds are flattened together.
+    """
+    if index.dtype not in (torch.int64, torch.int32):
+        raise ValueError(f"neighbor_index must be int64, got {index.dtype}")
+    if index.ndim < 2 or index.shape[-1] == 0:
+        raise ValueError(
+            f"neighbor_index of shape {tuple(index.shape)} has no neighbour slots (K = 0): use "
+            "K >= 1; an agent without neighbours has its neighbor_mask all False"
+        )
+    lo, hi = torch.aminmax(index)
+    if lo < 0 or hi >= pool:
+        raise ValueError(
+            f"neighbor_index holds {int(lo)}..{int(hi)}, outside [0, {pool}): pad unused slots "
+            "with the agent's own index and neighbor_mask False, not -1 or n"
+        )
+
+
 def flat_neighbor_index(index: torch.Tensor, pool: int) -> torch.Tensor:
     """``[*B, n, K]`` indices into a pool of ``pool`` agents per world -> flat ``[*B*n*K]``
-    row ids into the pool flattened over its leading dims (``values.reshape(-1, D)``)."""
+    row ids into the pool flattened over its leading dims (``values.reshape(-1, D)``).
+    Checks ``index`` first (:func:`check_neighbor_index`)."""
+    check_neighbor_index(index, pool)
     n, k = index.shape[-2:]
     worlds = index.numel() // (n * k)
     if worlds == 1:

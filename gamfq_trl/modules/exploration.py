@@ -106,8 +106,17 @@ class BoltzmannActionSelector(TensorDictModuleBase):
         self.epsilon = e0 + f * (e1 - e0)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        q = tensordict.get(self.action_value_key)
-        mask = tensordict.get(self.mask_key)
+        q = tensordict.get(self.action_value_key, None)
+        mask = tensordict.get(self.mask_key, None)
+        if q is None or mask is None:
+            key = self.action_value_key if q is None else self.mask_key
+            hint = (
+                "; wrap PettingZoo envs with PettingZooWrapper(..., use_mask=True) or pass "
+                "mask_key="
+                if q is not None
+                else ""
+            )
+            raise ValueError(f"BoltzmannActionSelector: {key} is missing from the tensordict{hint}")
         if interaction_type() in (InteractionType.DETERMINISTIC, InteractionType.MODE):
             probs = boltzmann_probs(q, 0.0)
             action = q.argmax(-1)
