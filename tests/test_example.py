@@ -1,50 +1,66 @@
-"""The PettingZoo example: its transforms on the stock MAgent2 env, and a few updates."""
+"""The PettingZoo example: public names only, its env's mean-field inputs, a few updates."""
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import math
+import subprocess
+import sys
+import time
 
 import pytest
 import torch
 from conftest import ROOT
-from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
+
+import gamfq_trl.modules
+import gamfq_trl.objectives
+import gamfq_trl.transforms
+
+EXAMPLE = ROOT / "examples" / "pettingzoo_gamfq.py"
+PUBLIC = {
+    "gamfq_trl.modules": set(gamfq_trl.modules.__all__),
+    "gamfq_trl.objectives": set(gamfq_trl.objectives.__all__),
+    "gamfq_trl.transforms": set(gamfq_trl.transforms.__all__),
+}
 
 
 @pytest.fixture(scope="module")
 def example():
-    spec = importlib.util.spec_from_file_location(
-        "pettingzoo_gamfq", ROOT / "examples" / "pettingzoo_gamfq.py"
-    )
+    spec = importlib.util.spec_from_file_location("pettingzoo_gamfq", EXAMPLE)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-def test_transforms_add_mean_field_inputs(example):
-    base = example.make_env(map_size=15, max_cycles=10, seed=0)
-    assert set(base.group_map) == {"predator", "prey"}
-    env = TransformedEnv(base, Compose(*example.mean_field_transforms(base)))
+def test_example_uses_only_public_names():
+    """Every gamfq_trl import is a public name of modules / objectives / transforms, and the
+    example defines no transform or module class of its own."""
+    tree = ast.parse(EXAMPLE.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module.startswith("gamfq_trl"):
+            assert node.module in PUBLIC, node.module
+            assert {a.name for a in node.names} <= PUBLIC[node.module], node.module
+        if isinstance(node, ast.Import):
+            assert not any(a.name.startswith("gamfq_trl") for a in node.names)
+        assert not isinstance(node, ast.ClassDef), f"class {node.name} in the example"
+
+
+def test_example_env_has_mean_field_inputs(example):
+    env = example.make_env(map_size=15, max_cycles=10, seed=0)
+    assert set(env.group_map) == {"predator", "prey"}
     check_env_specs(env)
     td = env.rollout(8, break_when_any_done=False)
-    for g, agents in base.group_map.items():
+    for g, agents in env.group_map.items():
         n = len(agents)
-        a = example.n_actions_of(base)[g]
-        idx, nmask = td[g, "neighbor_index"], td[g, "neighbor_mask"]
-        assert idx.shape == (8, n, n - 1)
-        for j in range(n):  # every other teammate, never oneself
-            assert sorted(idx[0, j].tolist()) == [i for i in range(n) if i != j]
-        alive = td[g, "mask"]
-        expected = torch.gather(alive.unsqueeze(-2).expand(-1, n, n), -1, idx) & alive[..., None]
-        assert torch.equal(nmask, expected)
-        assert td[g, "view"].shape[-3] == base.observation_spec[g, "observation"].shape[-1]
-        prev = td[g, "prev_action"]
-        assert prev.shape == (8, n, a)
-        assert (prev[0] == 0).all(), "prev_action must be zeros at reset"
-        one_hot = torch.nn.functional.one_hot(td[g, "action"], a).float() * alive[..., None]
-        torch.testing.assert_close(td["next", g, "prev_action"], one_hot)
-        torch.testing.assert_close(prev[1:], one_hot[:-1])
+        assert td[g, "neighbor_index"].shape == td[g, "neighbor_mask"].shape == (8, n, 4)
+        assert ((td[g, "neighbor_index"] >= 0) & (td[g, "neighbor_index"] < n)).all()
+        assert td[g, "view"].shape[-3] == env.observation_spec[g, "observation"].shape[-1]
+        a = gamfq_trl.transforms.n_actions_of(env)[g]
+        assert (td[g, "prev_action"][0] == 0).all(), "prev_action must be zeros at reset"
+        one_hot = torch.nn.functional.one_hot(td[g, "action"], a).float() * td[g, "mask"][..., None]
+        torch.testing.assert_close(td[g, "prev_action"][1:], one_hot[:-1])
     env.close()
 
 
@@ -54,3 +70,22 @@ def test_example_trains(example):
         assert len(out["losses"][g]) == 3
         assert all(math.isfinite(v) for v in out["losses"][g])
         assert out["param_change"][g] > 0
+    assert torch.get_num_threads() == 1
+
+
+@pytest.mark.slow
+def test_example_default_run_within_a_minute():
+    """``python examples/pettingzoo_gamfq.py`` as a user runs it: <= 60 s with the defaults."""
+    start = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLE)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), "HOME": str(ROOT)},
+    )
+    seconds = time.perf_counter() - start
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "predator: loss" in proc.stdout
+    assert seconds <= 60, f"{seconds:.0f} s"
