@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -17,6 +18,46 @@ from gamfq_trl.training.config import register_configs
 
 os.environ.setdefault("WANDB_MODE", "offline")
 register_configs()
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _one_line(err: BaseException) -> str:
+    """A composition error as one line: an unknown config group option lists the valid ones;
+    a type error names the option (``algo.lr: Value 'abc' ... could not be converted ...``)."""
+    from hydra.errors import MissingConfigException
+
+    chain = [err]
+    while chain[-1].__cause__ is not None:
+        chain.append(chain[-1].__cause__)
+    for e in chain:
+        if isinstance(e, MissingConfigException) and e.options is not None and e.missing_cfg_file:
+            group, _, name = str(e.missing_cfg_file).rpartition("/")
+            valid = sorted(o for o in e.options if not o.startswith("base_"))  # schemas
+            return f"unknown {group} {name!r}; valid: {', '.join(valid)}"
+        key = getattr(e, "full_key", None)
+        if key:
+            return f"{key}: {str(e).splitlines()[0]}"
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return "; ".join(lines)
+
+
+def precheck(argv: list[str]) -> str | None:
+    """Compose the config from the command line's overrides as Hydra will (single runs only;
+    ``hydra.*`` overrides and flags are left to Hydra) and return the one-line error, if any,
+    so that a bad override (``algo=nosuch``, ``algo.lr=abc``) fails before Hydra starts."""
+    if any(a.startswith("-") for a in argv):  # -m sweeps, --cfg, --help: Hydra's own paths
+        return None
+    overrides = [a for a in argv if not a.lstrip("+~").startswith(("hydra.", "hydra/"))]
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            compose("config", overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as err:
+        return _one_line(err)
+    return None
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
@@ -38,4 +79,8 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    problem = precheck(sys.argv[1:])
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        sys.exit(2)
     main()

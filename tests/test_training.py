@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.util
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -266,3 +268,54 @@ def test_paper_preset_restores_the_papers_settings():
     assert not cfg.algo.view_grid and not cfg.env.view_grid
     default = compose_config(["algo=gamfq"])
     assert default.algo.view_grid and default.env.view_grid and default.algo.lr == 5e-4
+
+
+# the bad overrides of issue 14: each ends in one line before anything runs
+BAD_OVERRIDES = {
+    "algo=nosuch": r"unknown algo 'nosuch'; valid: gamfq, gamfq_random_gate, iql, mfac",
+    "algo.lr=abc": r"algo\.lr: Value 'abc' of type 'str' could not be converted to Float",
+    "algo.hidden=0": r"algo\.hidden=0 is not allowed",
+    "algo.gumbel_tau=0": r"algo\.gumbel_tau=0\.0.* must all be > 0",
+    "algo.tau=0": r"algo\.tau=0\.0 is not allowed",
+    "algo.gat_heads=0": r"algo\.gat_heads=0 must all be > 0",
+    "env.kill_reward=nan": r"kill_reward=nan is not allowed; expected a finite number",
+    "env.n_red=100000": r"n_red=100000 is not allowed at map_size=\d+",
+}
+
+
+def _train_script():
+    spec = importlib.util.spec_from_file_location("train_script", ROOT / "scripts" / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("override", list(BAD_OVERRIDES))
+def test_bad_override_is_one_line_error(tmp_path, no_env, override):
+    """What ``scripts/train.py`` prints after ``error:``: Hydra's composition errors through
+    its ``precheck``, the value checks through ``train``'s validation, before any env."""
+    problem = _train_script().precheck([*TINY, override])
+    if problem is None:
+        with pytest.raises(ValueError) as err:
+            train(compose_config([*TINY, override]), tmp_path / "run")
+        problem = str(err.value)
+    assert re.search(BAD_OVERRIDES[override], problem), problem
+    assert "\n" not in problem
+    assert not (tmp_path / "run").exists()
+
+
+def test_cli_bad_override_has_no_traceback(tmp_path):
+    proc = cli("algo=nosuch", f"hydra.run.dir={tmp_path / 'run'}")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "error: unknown algo 'nosuch'; valid: gamfq, gamfq_random_gate, iql, mfac, mfq, pomfq"
+    ], proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("override", list(BAD_OVERRIDES))
+def test_cli_each_bad_override_is_one_line(tmp_path, override):
+    proc = cli(override, "logger=none", f"hydra.run.dir={tmp_path / 'run'}")
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(BAD_OVERRIDES[override], lines[0]), proc.stderr

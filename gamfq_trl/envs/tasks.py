@@ -65,6 +65,10 @@ class TaskConfig:
     minimap: bool = False
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # rewards, hp, ranges...: NaN / inf never work
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"{f.name}={value!r} is not allowed; expected a finite number")
         _check_int("map_size", self.map_size, 12, "an int >= 12")
         if self.radius is not None:
             _check_int("radius", self.radius, 1, "an int > 0 (or None for the task default)")

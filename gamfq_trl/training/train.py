@@ -22,7 +22,7 @@ from torchrl.envs import Compose, TransformedEnv
 from tqdm.auto import tqdm
 
 from gamfq_trl.algorithms import GroupAgent, build_agent, get_algorithm, make_config
-from gamfq_trl.envs import make_env
+from gamfq_trl.envs import make_env, make_task
 from gamfq_trl.training.checkpoint import (
     CHECKPOINT_DIR,
     load_agents,
@@ -86,6 +86,7 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
+    make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
 
 
 def snapshot_name(episode: int) -> str:
