@@ -225,7 +225,7 @@ def test_gamfq_on_stock_magent2_with_torchrl_collector():
             total.backward()
             optims[g].step()
             updaters[g].step()
-            history.append(float(total))
+            history.append(float(total.detach()))
     collector.shutdown()
     env.close()
     assert len(history) == 6 and all(math.isfinite(v) for v in history)
