@@ -8,7 +8,7 @@ seed: null              # base seed (null = random); same seed + actions -> same
 num_envs: 1             # worlds stepped together (env batch size)
 neighborhood: team      # neighbor_index over teammates ("team") or all groups ("all")
 view_grid: ${algo.view_grid}  # also emit (g, "view") [B, n, C, H, W]; follows algo.view_grid
-minimap: false          # add MAgent2 minimap channels (whole-map density of each group) to the view grid
+minimap: true           # MAgent2 minimap channels (whole-map density of each group) in the view grid: the MFQ authors' battle config has them; docs/learning.md
 n_red: 25               # red agents
 n_blue: 25              # blue agents
 agent_size: 1           # body side; the paper text says 2x2, the reference code (default) 1x1

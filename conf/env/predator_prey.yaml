@@ -8,7 +8,7 @@ seed: null              # base seed (null = random)
 num_envs: 1             # worlds stepped together (env batch size)
 neighborhood: team      # neighbor_index over teammates ("team") or all groups ("all")
 view_grid: ${algo.view_grid}  # also emit (g, "view") [B, n, C, H, W]; follows algo.view_grid
-minimap: false          # add MAgent2 minimap channels (whole-map density of each group) to the view grid
+minimap: true           # MAgent2 minimap channels (whole-map density of each group) in the view grid: the MFQ authors' battle config has them; docs/learning.md
 n_predator: 40          # predators (2x2)
 n_prey: 20              # prey (1x1)
 predator_size: 2        # predator body side
