@@ -52,6 +52,17 @@ def prey_fractions(records: list[dict], prey_side: str, n_prey: int) -> list[flo
     return out
 
 
+def predator_lengths(records: list[dict], predator_side: str) -> list[float]:
+    """Per round, the round length for the rounds where ``predator_side`` played the
+    predators: with every prey caught, a shorter round is a faster catch."""
+    out = []
+    for r in records:
+        side1_pred = r["side1_group"] != "prey"
+        if (predator_side == "side1") == side1_pred:
+            out.append(float(r["length"]))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Play the three face-offs and print the comparison."""
     args = parse_args(argv)
@@ -92,6 +103,11 @@ def main(argv: list[str] | None = None) -> int:
         "caught_by_fixed_predators": mean_ci(caught_fixed),
         "kept_by_our_prey": mean_ci(kept_ours),
         "kept_by_fixed_prey": mean_ci(fixed_prey),
+        # the fixed predators catch every prey: the time they take is then the comparison
+        "steps_our_predators": mean_ci(predator_lengths(ours.records, "side1")),
+        "steps_fixed_predators": mean_ci(
+            predator_lengths(fixed.records, "side1") + predator_lengths(fixed.records, "side2")
+        ),
     }
     for key in list(out)[3:]:
         v = out[key]
