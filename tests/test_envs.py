@@ -638,3 +638,81 @@ def test_minimap_adds_one_channel_per_group(task, extra):
         assert (other_minimap.sum(1) > 0).all()
         other_in_view = plain[key][0, :, 3].flatten(1)  # the other team's presence
         assert (other_in_view.sum(1) == 0).any()  # some agents do not see it without
+
+
+def _food_env():
+    return make_env(
+        task="battle_gathering", map_size=12, n_red=4, n_blue=4, n_food=1, food_hp=0.1,
+        view_grid=True, minimap=True, seed=0, max_steps=300,
+    )  # fmt: skip
+
+
+def _until_the_food_is_eaten(env):
+    """Random steps until two steps after the last food died: ``([T] steps, the step)``."""
+    td, steps, eaten = env.reset(), [], None
+    for t, a in enumerate(_random_actions(env, 300, seed=0)):
+        for g, v in a.items():
+            td[g, "action"] = v
+        td = env.step(td)
+        steps.append(td.clone())
+        assert not td["next", "done"].any()
+        if eaten is None and not env._alive[0, env._N :].any():
+            eaten = t
+        if eaten is not None and t == eaten + 2:
+            return torch.cat(steps), eaten
+        td = _mdp(env, td)
+    raise AssertionError("the food was never eaten")
+
+
+def test_empty_group_minimap_is_finite():
+    # MAgent2 divides each group's minimap by its current size: once the last food of
+    # Battle-Gathering is eaten that is 0 / 0, every view grid got a NaN channel, and a GAMFQ
+    # run stopped with a NaN loss (episode 73 of a default minimap run)
+    steps, eaten = _until_the_food_is_eaten(_food_env())
+    for g in ("red", "blue"):
+        assert (
+            torch.isfinite(steps[g, "view"]).all()
+            and torch.isfinite(steps["next", g, "view"]).all()
+        )
+    view = steps["next", "red", "view"][eaten + 1]  # [n, C, H, W]: food is group 3, channel 9
+    alive = steps["next", "red", "mask"][eaten + 1]
+    food_minimap = view[alive, 9].flatten(1)
+    assert (food_minimap.sum(1) == 1).all()  # the food is gone: only the own-cell marker
+    # the marker is where the agent's other minimaps have theirs (the density is shared)
+    own = (view[alive, 3] - view[alive, 3].mean(0)).flatten(1)
+    assert (food_minimap.argmax(1) == own.argmax(1)).all()
+
+
+def test_gamfq_loss_is_finite_once_the_food_is_eaten():
+    from gamfq_trl.algorithms import build_agent
+
+    env = _food_env()
+    steps, eaten = _until_the_food_is_eaten(env)
+    torch.manual_seed(0)
+    opts = {"hidden": 16, "gat_hidden": 16, "gat_heads": 2, "view_grid": True}
+    agent = build_agent("gamfq", env, "red", opts)
+    losses = agent.loss(steps[eaten:].select(*agent.loss.in_keys, strict=False))
+    loss = sum(v for k, v in losses.items() if k.startswith("loss"))
+    assert torch.isfinite(loss)
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in agent.loss.parameters() if p.grad is not None)
+
+
+def test_fill_empty_minimaps_leaves_finite_channels():
+    from gamfq_trl.envs.batched import fill_empty_minimaps
+
+    rng = np.random.default_rng(0)
+    view = rng.random((5, 13, 13, 10), dtype=np.float32)
+    view[..., 9] = np.nan  # the third group is empty
+    pos = rng.integers(0, 28, (5, 2))
+    before = view.copy()
+    fill_empty_minimaps(view, pos, 28)
+    assert np.isfinite(view).all()
+    assert (view[..., :9] == before[..., :9]).all()
+    assert (view[..., 9].sum((1, 2)) == 1).all()
+    ys, xs = pos[:, 1] // 3, pos[:, 0] // 3  # scale ceil(28 / 13) = 3
+    assert (view[np.arange(5), ys, xs, 9] == 1).all()
+    finite = before.copy()
+    finite[..., 9] = 0.5
+    out = fill_empty_minimaps(finite.copy(), pos, 28)
+    assert (out == finite).all()

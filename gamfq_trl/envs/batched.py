@@ -45,6 +45,49 @@ _FLOAT_P, _INT_P, _BOOL_P = (
 )
 
 
+def fill_empty_minimaps(view: np.ndarray, pos: np.ndarray, map_size: int) -> np.ndarray:
+    """Give the minimap channel of an empty group the value MAgent2 means, in place.
+
+    With ``minimap_mode`` MAgent2 (0.3.4, ``GridWorld::get_observation``) adds to every
+    group's presence and hp channels a coarse density map of that group over the whole map:
+    its agents per coarse cell divided by its agent count, plus 1 at the observer's own cell.
+    The count is the group's current size, and once a group is empty (Battle-Gathering after
+    the last food is eaten) that is ``0 / 0``: the channel is NaN in every cell of every
+    observer's view (the engine computes a ``max(size, 1)`` for this but never uses it),
+    and a NaN input makes every Q value NaN. This writes what that guard gives: 0 everywhere
+    and 1 at the observer's own coarse cell. Channels of non-empty groups are left as they
+    are (bit for bit).
+
+    Args:
+        view: ``[n, H, W, C]`` engine view grids, ``C = 1 + 3 * groups`` (wall, then
+            presence, hp and minimap of each group); modified in place.
+        pos: ``[n, 2]`` engine ``(x, y)`` positions of the observers.
+        map_size: the engine's map width and height.
+
+    Returns:
+        ``view``.
+
+    Example:
+        >>> view = np.zeros((1, 13, 13, 7), dtype=np.float32)
+        >>> view[..., 6] = np.nan  # the second group is empty
+        >>> out = fill_empty_minimaps(view, np.array([[27, 0]]), 28)
+        >>> bool(np.isfinite(out).all()), float(out[0, 0, 9, 6]), float(out[..., 6].sum())
+        (True, 1.0, 1.0)
+    """
+    chans = np.arange(3, view.shape[-1], 3)  # the minimap channel of each group
+    # an empty group's channel is NaN in every cell: one cell per observer tells
+    empty = chans[np.isnan(view[:, 0, 0, chans]).any(0)]
+    if empty.size == 0:
+        return view
+    _, h, w, _ = view.shape
+    y = pos[:, 1] // ((map_size + h - 1) // h)  # the engine's scale: ceil(map / view)
+    x = pos[:, 0] // ((map_size + w - 1) // w)
+    for c in empty:
+        view[..., c] = 0.0
+        view[np.arange(len(view)), y, x, c] = 1.0
+    return view
+
+
 class _GroupIO:
     """Preallocated engine buffers of one engine group of one world, with their ctypes
     pointers, so a step calls MAgent2's C functions directly (what ``GridWorld.get_pos``,
@@ -251,20 +294,29 @@ class MAgentBatchedEnv(EnvBase):
         """Read pos, alive and hp of engine group ``i`` into the state; return alive."""
         w = self._worlds[b]
         alive = w.get_alive(h)
-        self._pos[b, cols] = w.get_pos(h)
+        pos = w.get_pos(h)
+        self._pos[b, cols] = pos
         view = w.get_observation(h)[0]
         c0, c1 = view.shape[1] // 2, view.shape[2] // 2
         self._hp[b, cols] = view[:, c0, c1, self._hp_chan]
         self._alive[b, cols] = alive
         if self.task.view_grid and i < self._G:
-            self._store_view(b, i, cols, view, alive)
+            self._store_view(b, i, cols, view, alive, pos)
         return alive
 
     def _store_view(
-        self, b: int, i: int, cols: np.ndarray, view: np.ndarray, alive: np.ndarray
+        self,
+        b: int,
+        i: int,
+        cols: np.ndarray,
+        view: np.ndarray,
+        alive: np.ndarray,
+        pos: np.ndarray,
     ) -> None:
         g = self.group_names[i]
         loc = cols - self._off[i]
+        if self.task.minimap:
+            fill_empty_minimaps(view, pos, self.task.map_size)
         # transpose copies out of the engine's reused buffer
         self._views[g][b, loc] = view.transpose(0, 3, 1, 2)
         self._views[g][b, loc[~alive]] = 0.0
@@ -321,7 +373,7 @@ class MAgentBatchedEnv(EnvBase):
                 lib.env_get_info(game, h, b"alive", io.alive_p)
                 lib.env_get_observation(game, h, io.obs_p)
                 if view_grid and i < G:
-                    self._store_view(b, i, cols, io.view[:n], io.alive[:n])
+                    self._store_view(b, i, cols, io.view[:n], io.alive[:n], io.pos[:n])
                 # clear_dead keeps the survivors in order (verified on magent2 0.3.4), so the
                 # slots of the engine's next agent list are the surviving slots
                 k = absorb_group(
