@@ -48,7 +48,7 @@ class TrainConfig:
             tasks unless ``opponent_pool`` > 0, off for predator_prey.
     """
 
-    episodes: int = 100
+    episodes: int = 400
     steps_per_batch: int = 100
     batch_size: int = 32
     replay_ratio: float = 2.0
@@ -59,7 +59,7 @@ class TrainConfig:
     resume: str | None = None
     checkpoint_buffer: bool = True
     threads: int = 1
-    eval_every: int = 25
+    eval_every: int = 50
     eval_rounds: int = 20
     eval_opponents: list[str] = field(default_factory=lambda: ["random", "chaser", "scripted"])
     eval_num_envs: int = 10
