@@ -332,3 +332,40 @@ def test_message_encoder_detach_blocks_the_gradient_and_keeps_parameter_names():
         out = enc(TensorDict({"g": {"hidden": h}}, [3]))["g", "message"]
         out.sum().backward()
         assert (h.grad is not None and h.grad.abs().sum() > 0) == grad
+
+
+def test_neighbor_pairs_memo_follows_identity_and_version():
+    """One network pass checks, offsets and ``nonzero``s the neighbour index once; a new or
+    modified index (or mask) is recomputed, and a bad index still raises."""
+    from gamfq_trl.modules._utils import flat_neighbor_index, neighbor_pairs
+
+    td = make_td()
+    index, mask = td[G, "neighbor_index"], td[G, "neighbor_mask"]
+    first = neighbor_pairs(index, mask, N)
+    assert neighbor_pairs(index, mask, N) is first
+    assert flat_neighbor_index(index, N) is first.flat_index
+    assert torch.equal(first.pairs, mask.reshape(-1).nonzero().squeeze(-1))
+    assert torch.equal(first.source, first.flat_index[first.pairs])
+    assert torch.equal(first.rows, first.pairs // K)
+    mask[0, 0] = ~mask[0, 0]  # in place: the version changes
+    again = neighbor_pairs(index, mask, N)
+    assert again is not first
+    assert torch.equal(again.pairs, mask.reshape(-1).nonzero().squeeze(-1))
+    assert neighbor_pairs(index.clone(), mask, N) is not again  # another tensor object
+    index[0, 0, 0] = N  # out of range, in place
+    for _ in range(2):
+        with pytest.raises(ValueError, match="outside"):
+            neighbor_pairs(index, mask, N)
+
+
+def test_score_function_gate_carries_no_gradient():
+    """The score-function gate is written without gradient (the logits keep theirs), so the
+    backward pass does not run through the mean action."""
+    td = make_td()
+    td.set((G, "node_feature"), torch.randn(B, N, 8, requires_grad=True))
+    att = HardAttention(8, 16, estimator="score_function", group=G)
+    out = att(td)
+    assert not out[G, "gate"].requires_grad
+    assert out[G, "gate_logit"].requires_grad and out[G, "gate_log_prob"].requires_grad
+    straight = HardAttention(8, 16, estimator="straight_through", group=G)(td.clone())
+    assert straight[G, "gate"].requires_grad

@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 
-from gamfq_trl.modules._utils import flat_neighbor_index, gather_neighbors
+from gamfq_trl.modules._utils import gather_neighbors, neighbor_pairs
 
 
 class _GATLayer(nn.Module):
@@ -39,8 +39,8 @@ class _GATLayer(nn.Module):
         s_other = (wm_heads * self.att_other).sum(-1)
         # scores are small ([*B, n, K+1, h]): computed densely, slot 0 is the agent itself
         # (N_j U {j}, Eq. 13), then its K neighbour slots
-        flat_index = flat_neighbor_index(index, wm.shape[-2])
-        neigh_scores = gather_neighbors(s_other, index, flat_index=flat_index)
+        nb = neighbor_pairs(index, mask, wm.shape[-2])  # memoised for the whole network pass
+        neigh_scores = gather_neighbors(s_other, index, flat_index=nb.flat_index)
         other = torch.cat([s_other.unsqueeze(-2), neigh_scores], dim=-2)
         scores = F.leaky_relu(s_self.unsqueeze(-2) + other, self.negative_slope)
         valid = torch.cat([torch.ones_like(mask[..., :1]), mask], dim=-1)  # [*B, n, K+1]
@@ -49,13 +49,11 @@ class _GATLayer(nn.Module):
         weighted = alpha[..., :1, :].transpose(-1, -2) * wm_heads  # [*B, n, h, d]
         # the weighted sum of neighbour features, only over the real slots (30-60% of K on
         # battle): gather, scale and add back per agent
-        k = index.shape[-1]
-        pairs = mask.reshape(-1).nonzero().squeeze(-1)
-        neigh = gather_neighbors(wm, index, pairs, flat_index)
+        neigh = wm.reshape(-1, hidden).index_select(0, nb.source)
         neigh = neigh.reshape(-1, self.heads, self.head_dim)
-        a = alpha[..., 1:, :].reshape(-1, self.heads).index_select(0, pairs)  # [P, h]
+        a = alpha[..., 1:, :].reshape(-1, self.heads).index_select(0, nb.pairs)  # [P, h]
         contrib = (a.unsqueeze(-1) * neigh).reshape(-1, hidden)
-        summed = wm.new_zeros(wm[..., 0].numel(), hidden).index_add(0, pairs // k, contrib)
+        summed = wm.new_zeros(wm[..., 0].numel(), hidden).index_add(0, nb.rows, contrib)
         weighted = weighted + summed.reshape(*lead, self.heads, self.head_dim)
         out = F.elu(weighted)  # Eq. 14
         return out.reshape(*lead, -1), alpha.mean(-1)

@@ -25,7 +25,12 @@ from tensordict.nn.probabilistic import InteractionType, interaction_type
 from tensordict.utils import NestedKey
 from torch import nn
 
-from gamfq_trl.modules._utils import gather_neighbors
+from gamfq_trl.modules._utils import (
+    NeighborPairs,
+    flat_neighbor_index,
+    gather_neighbors,
+    neighbor_pairs,
+)
 
 ESTIMATORS = ("straight_through", "score_function")
 
@@ -39,10 +44,14 @@ class _HardAttentionNet(nn.Module):
         self.tau = tau
 
     def pair_logits(
-        self, feature: torch.Tensor, index: torch.Tensor, pairs: torch.Tensor | None = None
+        self,
+        feature: torch.Tensor,
+        index: torch.Tensor,
+        pairs: torch.Tensor | NeighborPairs | None = None,
     ) -> torch.Tensor:
         """``MLP(LN(e_j || e_i))`` for every agent j and neighbour slot, ``[*B, n, K, 2]``;
-        with ``pairs`` (flat ids of ``(batch, agent, slot)``) only for those, ``[P, 2]``.
+        with ``pairs`` (flat ids of ``(batch, agent, slot)``, or their
+        :func:`~gamfq_trl.modules._utils.neighbor_pairs`) only for those, ``[P, 2]``.
 
         Exact, but without materialising the ``[*B, n, K, 2D]`` pair features: the first
         linear layer of LN-then-Linear splits into per-agent projections, and the pair's
@@ -57,19 +66,30 @@ class _HardAttentionNet(nn.Module):
         w_sum = w.sum(-1)  # the projection of the pair mean
         # per-agent halves of the pair's LayerNorm statistics: sum x / 2D and sum x^2 / 2D
         stats = torch.stack([feature.sum(-1), feature.pow(2).sum(-1)], dim=-1) / (2 * d)
-        own = torch.cat([feature @ w_own.T, stats], dim=-1)  # [*B, n, H+2]
-        other = torch.cat([feature @ w_other.T, stats], dim=-1)
+        own, other = feature @ w_own.T, feature @ w_other.T  # [*B, n, H]
+        # projections and statistics are gathered apart, not as one [.., H+2] tensor: the
+        # backward of slices of the gathered pairs would zero-fill [P, H+2] tensors
         if pairs is None:
-            own, other = own.unsqueeze(-2), gather_neighbors(other, index)  # [*B, n, K, H+2]
+            flat = flat_neighbor_index(index, feature.shape[-2])
+            own_stats, own = stats.unsqueeze(-2), own.unsqueeze(-2)
+            other_stats = gather_neighbors(stats, index, flat_index=flat)  # [*B, n, K, 2]
+            other = gather_neighbors(other, index, flat_index=flat)  # [*B, n, K, H]
         else:
-            own = own.reshape(-1, own.shape[-1]).index_select(0, pairs // index.shape[-1])
-            other = gather_neighbors(other, index, pairs)  # [P, H+2]
-        total = own[..., -2:] + other[..., -2:]
+            if isinstance(pairs, NeighborPairs):
+                rows, source = pairs.rows, pairs.source
+            else:
+                rows = pairs // index.shape[-1]
+                source = flat_neighbor_index(index, feature.shape[-2]).index_select(0, pairs)
+            own_stats = stats.reshape(-1, 2).index_select(0, rows)  # [P, 2]
+            other_stats = stats.reshape(-1, 2).index_select(0, source)
+            own = own.reshape(-1, own.shape[-1]).index_select(0, rows)  # [P, H]
+            other = other.reshape(-1, other.shape[-1]).index_select(0, source)
+        total = own_stats + other_stats
         mean = total[..., :1]
         inv_std = torch.rsqrt((total[..., 1:] - mean.pow(2)).clamp_min(0.0) + self.norm.eps)
         # ((own + other) - mean w_sum) * inv_std + bias, with fused kernels (3 passes over
         # the pairs instead of 5): the pair work dominates the GAMFQ update
-        centred = torch.addcmul(own[..., :-2] + other[..., :-2], mean, w_sum, value=-1.0)
+        centred = torch.addcmul(own + other, mean, w_sum, value=-1.0)
         hidden = torch.addcmul(bias, centred, inv_std)
         return self.mlp[2](self.mlp[1](hidden))
 
@@ -80,8 +100,9 @@ class _HardAttentionNet(nn.Module):
         # only the real neighbour slots are computed (on battle 30-60% of the K slots hold a
         # teammate within R); the others get gate 0 and logit 0. (nonzero syncs with the host
         # on a GPU; on the CPU this is 3x cheaper than the dense pairs.)
-        pairs = mask.reshape(-1).nonzero().squeeze(-1)
-        logits = self.pair_logits(feature, index, pairs)  # [P, 2]
+        nb = neighbor_pairs(index, mask, feature.shape[-2])  # the GAT's, when it ran before
+        pairs = nb.pairs
+        logits = self.pair_logits(feature, index, nb)  # [P, 2]
         diff = logits[:, 1] - logits[:, 0]
         itype = interaction_type()
         deterministic = itype in (InteractionType.DETERMINISTIC, InteractionType.MODE)
@@ -104,8 +125,17 @@ class _HardAttentionNet(nn.Module):
         if self.estimator == "score_function":
             # log p(g) = log sigmoid(+-diff): the REINFORCE term's handle on the gate MLP
             rows.append(F.logsigmoid(torch.where(keep > 0.5, diff, -diff)))
-        full = keep.new_zeros(len(rows), mask.numel()).index_copy(1, pairs, torch.stack(rows))
-        return tuple(row.reshape(mask.shape) for row in full)
+        if keep.requires_grad or not diff.requires_grad:
+            full = keep.new_zeros(len(rows), mask.numel()).index_copy(1, pairs, torch.stack(rows))
+            return tuple(row.reshape(mask.shape) for row in full)
+        # a gate without gradient (score function, evaluation) is scattered on its own: in the
+        # stack with the logits it would require grad, and the backward pass would run through
+        # the mean action for nothing
+        gate = keep.new_zeros(mask.numel()).index_copy(0, pairs, keep)
+        full = keep.new_zeros(len(rows) - 1, mask.numel()).index_copy(
+            1, pairs, torch.stack(rows[1:])
+        )
+        return tuple(row.reshape(mask.shape) for row in (gate, *full))
 
 
 class HardAttention(TensorDictModule):
