@@ -369,3 +369,30 @@ def test_score_function_gate_carries_no_gradient():
     assert out[G, "gate_logit"].requires_grad and out[G, "gate_log_prob"].requires_grad
     straight = HardAttention(8, 16, estimator="straight_through", group=G)(td.clone())
     assert straight[G, "gate"].requires_grad
+
+
+def test_mean_action_real_slots_equal_dense_formula():
+    """The aggregator sums over the real slots only: exactly the dense
+    ``masked_mean_action`` (one-hot actions, 0/1 gates), gate gradients included, also with
+    a pool of several groups."""
+    from gamfq_trl.modules import masked_mean_action
+
+    gen = torch.Generator().manual_seed(3)
+    for pool_keys in (["red"], ["red", "blue"]):
+        pools = {g: torch.eye(A)[torch.randint(A, (B, N), generator=gen)] for g in pool_keys}
+        n_pool = N * len(pool_keys)
+        index = torch.randint(n_pool, (B, N, K), generator=gen)
+        mask = torch.rand(B, N, K, generator=gen) < 0.5
+        gate = (torch.rand(B, N, K, generator=gen) < 0.5).float().requires_grad_()
+        keys = [(g, "prev_action") for g in pool_keys]
+        agg = MeanActionAggregator(group=G, prev_action_keys=keys, gate_key=(G, "gate"))
+        td = TensorDict({g: {"prev_action": p} for g, p in pools.items()}, [B])
+        td.update({G: {"neighbor_index": index, "neighbor_mask": mask, "gate": gate}})
+        out = agg(td)[G, "mean_action"]
+        pool = torch.cat(list(pools.values()), dim=-2)
+        dense = masked_mean_action(pool, index, mask.float() * gate)
+        assert torch.equal(out, dense)
+        w = torch.randn(A)
+        (grad,) = torch.autograd.grad((out * w).sum(), gate)
+        (grad_dense,) = torch.autograd.grad((dense * w).sum(), gate)
+        assert torch.equal(grad[mask], grad_dense[mask])

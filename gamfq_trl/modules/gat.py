@@ -51,7 +51,9 @@ class _GATLayer(nn.Module):
         # battle): gather, scale and add back per agent
         neigh = wm.reshape(-1, hidden).index_select(0, nb.source)
         neigh = neigh.reshape(-1, self.heads, self.head_dim)
-        a = alpha[..., 1:, :].reshape(-1, self.heads).index_select(0, nb.pairs)  # [P, h]
+        # slot k of agent r is row r (K + 1) + 1 + k = pair id + r + 1 of alpha's [*, h] rows
+        # (read in place: the slice alpha[..., 1:, :] would be copied to be flattened)
+        a = alpha.reshape(-1, self.heads).index_select(0, nb.pairs + nb.rows + 1)  # [P, h]
         contrib = (a.unsqueeze(-1) * neigh).reshape(-1, hidden)
         summed = wm.new_zeros(wm[..., 0].numel(), hidden).index_add(0, nb.rows, contrib)
         weighted = weighted + summed.reshape(*lead, self.heads, self.head_dim)

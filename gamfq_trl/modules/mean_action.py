@@ -19,7 +19,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite, Unbounded
 
-from gamfq_trl.modules._utils import gather_neighbors
+from gamfq_trl.modules._utils import gather_neighbors, neighbor_pairs
 
 
 def masked_mean_action(
@@ -50,7 +50,17 @@ class _MeanActionNet(nn.Module):
         weight = mask.to(pool.dtype)
         if self.gated:
             weight = weight * tensors[self.n_pool_keys + 2]
-        return masked_mean_action(pool, index, weight)
+        # masked_mean_action over the real slots only (on battle 30-60% of K): the same sums
+        # (exactly, for the one-hot actions and 0/1 weights of the envs), without gathering
+        # and multiplying the [*B, n, K, A] neighbour actions
+        n_actions = pool.shape[-1]
+        nb = neighbor_pairs(index, mask, pool.shape[-2])
+        neigh = pool.reshape(-1, n_actions).index_select(0, nb.source)  # [P, A]
+        if self.gated:
+            neigh = neigh * weight.reshape(-1).index_select(0, nb.pairs).unsqueeze(-1)
+        total = pool.new_zeros(mask[..., 0].numel(), n_actions).index_add(0, nb.rows, neigh)
+        total = total.reshape(*mask.shape[:-1], n_actions)
+        return total / weight.sum(-1, keepdim=True).clamp_min(1.0)
 
 
 class MeanActionAggregator(TensorDictModule):
