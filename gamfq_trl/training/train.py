@@ -137,30 +137,56 @@ def build_agents(env: Any, cfg: DictConfig, device: torch.device) -> dict[str, G
     return agents
 
 
-def update(agents: dict[str, GroupAgent], samples, counters: dict[str, Any]) -> dict[str, float]:
+def update(
+    agents: dict[str, GroupAgent], samples, counters: dict[str, Any]
+) -> dict[str, torch.Tensor]:
     """One gradient step per group (``samples``: one batch for all, or a dict per group),
-    then the soft target update. The loss minimised is the sum of the ``loss*`` entries."""
-    out: dict[str, float] = {}
+    then the soft target update. The loss minimised is the sum of the ``loss*`` entries.
+
+    Returns the detached loss terms (``"<group>/loss"``, ``"<group>/<term>"``) as tensors,
+    without reading them on the host (no sync per mini-batch on a GPU): :func:`learn` reads
+    all of a batch's values at once and checks them (:func:`log_updates`)."""
+    out: dict[str, torch.Tensor] = {}
     for g, agent in agents.items():
         losses = agent.loss(samples[g] if isinstance(samples, dict) else samples)
         loss = sum(v for k, v in losses.items() if k.startswith("loss"))
-        if not torch.isfinite(loss):
-            raise FloatingPointError(
-                f"loss of group {g!r} is {loss.item()} at update {counters['updates']} "
-                f"(episode {counters['episodes']}); stopping, the last good checkpoint is kept"
-            )
         agent.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(agent.loss.parameters(), agent.grad_clip)
         agent.optimizer.step()
         if agent.target_updater is not None:
             agent.target_updater.step()
-        out[f"{g}/loss"] = float(loss.detach())
+        out[f"{g}/loss"] = loss.detach()
         for k, v in losses.items():
             if k != "loss":
-                out[f"{g}/{k}"] = float(v.detach())
+                out[f"{g}/{k}"] = v.detach()
     counters["updates"] += 1
     return out
+
+
+def log_updates(
+    results: list[dict[str, torch.Tensor]], counters: dict[str, Any]
+) -> dict[str, float]:
+    """The mean of each entry over ``results`` (the updates after one batch, the last one
+    being update ``counters["updates"]``), read with one host transfer.
+
+    Raises ``FloatingPointError`` naming the first update whose total loss of a group is not
+    finite (the run stops before the next checkpoint, so the last good one is kept)."""
+    entries = [(i, k, v) for i, res in enumerate(results) for k, v in res.items()]
+    if not entries:
+        return {}
+    values = torch.stack([v for _, _, v in entries]).tolist()
+    first = counters["updates"] - len(results) + 1
+    for (i, k, _), val in zip(entries, values, strict=True):
+        if k.endswith("/loss") and not math.isfinite(val):
+            raise FloatingPointError(
+                f"loss of group {k[: -len('/loss')]!r} is {val} at update {first + i} "
+                f"(episode {counters['episodes']}); stopping, the last good checkpoint is kept"
+            )
+    sums: dict[str, float] = {}
+    for (_, k, _), val in zip(entries, values, strict=True):
+        sums[k] = sums.get(k, 0.0) + val / len(results)
+    return sums
 
 
 def learn(
@@ -178,7 +204,7 @@ def learn(
     off = {g: a for g, a in owners.items() if not a.on_policy}
     off = {g: a for g, a in off.items() if len(buffers[g]) >= int(cfg.train.warmup_steps)}
     on = {g: a for g, a in owners.items() if a.on_policy}
-    results: list[dict[str, float]] = []
+    results: list[dict[str, torch.Tensor]] = []
     if off:
         # a shared network gets one buffer entry per playing group and world step
         share = 1 + sum(a.shared_with is not None for a in agents.values())
@@ -194,11 +220,7 @@ def learn(
         order = torch.randperm(flat.numel(), device=flat.device)
         for idx in order.split(int(cfg.train.batch_size)):
             results.append(update(on, flat[idx], counters))
-    sums: dict[str, float] = {}
-    for res in results:
-        for k, v in res.items():
-            sums[k] = sums.get(k, 0.0) + v / len(results)
-    return sums
+    return log_updates(results, counters)
 
 
 def batch_stats(batch, agents: dict[str, GroupAgent]) -> dict[str, float]:
