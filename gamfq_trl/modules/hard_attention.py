@@ -88,10 +88,14 @@ class _HardAttentionNet(nn.Module):
         mean = total[..., :1]
         inv_std = torch.rsqrt((total[..., 1:] - mean.pow(2)).clamp_min(0.0) + self.norm.eps)
         # ((own + other) - mean w_sum) * inv_std + bias, with fused kernels (3 passes over
-        # the pairs instead of 5): the pair work dominates the GAMFQ update
-        centred = torch.addcmul(own + other, mean, w_sum, value=-1.0)
-        hidden = torch.addcmul(bias, centred, inv_std)
-        return self.mlp[2](self.mlp[1](hidden))
+        # the pairs instead of 5): the pair work dominates the GAMFQ update. On the real
+        # pairs the gathered rows are fresh tensors that no backward needs: the sum, the
+        # centring and the ReLU are done in place (large [P, H] allocations page-fault)
+        if pairs is None:
+            centred = torch.addcmul(own + other, mean, w_sum, value=-1.0)
+            return self.mlp[2](self.mlp[1](torch.addcmul(bias, centred, inv_std)))
+        centred = own.add_(other).addcmul_(mean, w_sum, value=-1.0)
+        return self.mlp[2](torch.addcmul(bias, centred, inv_std).relu_())
 
     def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
         # the pair features: the feature tensors concatenated, then neighbour index and mask
