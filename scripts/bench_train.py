@@ -3,6 +3,7 @@ averaging (MFQ), measured side by side in one run.
 
     python scripts/bench_train.py                   # battle 25 v 25, default train settings
     python scripts/bench_train.py --steps 300 --updates 30 --threads 2
+    python scripts/bench_train.py --scale           # + battle 81 v 81 (map 45), 256 v 256 (map 80)
 
 For each algorithm it times (1) acting: world steps/s of env + both groups' policies, and
 (2) learning: agent-samples/s of one mini-batch update of every group (``batch_size`` world
@@ -10,6 +11,10 @@ steps x alive agents of all groups). Timings are interleaved between the two pip
 best of ``--repeats`` is kept. It then projects one episode's wall time with the default schedule
 (``replay_ratio * L / batch_size`` mini-batches per group for an episode of L steps) and a
 2000-episode self-play run, and prints the GAMFQ / MFQ ratios.
+
+``--scale`` adds larger battles (:data:`SCALE_POINTS`, fewer steps and updates per timing):
+agent-steps/s of acting (world steps x alive agents of both teams) and agent-samples/s of
+training for both pipelines, and the cost per agent-step relative to 25 v 25.
 """
 
 from __future__ import annotations
@@ -41,13 +46,24 @@ def training_config(overrides: list[str]):
         return compose("config", overrides=overrides)
 
 
-def build(algo: str, task: str) -> dict:
-    """Env, agents and acting policy of ``algo`` (both groups)."""
+SCALE_POINTS = ((81, 45), (256, 80))
+"""``--scale``: (agents per team, map side) of the larger battles."""
+
+
+def build(algo: str, task: str, env_overrides: dict | None = None) -> dict:
+    """Env, agents and acting policy of ``algo`` (both groups); ``env_overrides``: extra
+    ``make_env`` options (team sizes, map size)."""
     torch.manual_seed(0)
     cfg = training_config([f"algo={algo}", f"env={task}"])
     opts = OmegaConf.to_container(cfg.algo, resolve=True)
     opts.pop("name")
-    base = make_env(task, seed=0, max_steps=10_000, view_grid=bool(cfg.env.view_grid))
+    base = make_env(
+        task,
+        seed=0,
+        max_steps=10_000,
+        view_grid=bool(cfg.env.view_grid),
+        **(env_overrides or {}),
+    )
     agents = {g: build_agent(algo, base, g, opts) for g in base.group_names}
     env = TransformedEnv(base, Compose(*[p.clone() for a in agents.values() for p in a.primers]))
     policy = TensorDictSequential(*[a.policy for a in agents.values()])
@@ -93,6 +109,34 @@ def time_update(p: dict, batch_size: int, updates: int) -> float:
     return total
 
 
+def measure(
+    task: str,
+    steps: int,
+    updates: int,
+    batch_size: int,
+    repeats: int,
+    env_overrides: dict | None = None,
+) -> dict[str, dict[str, float]]:
+    """Acting and update timings of GAMFQ and MFQ, interleaved, best of ``repeats``:
+    ``acting_steps_s`` (world steps/s), ``update_s`` (one mini-batch of every group) and
+    ``agents`` (mean alive agents per world step, all groups)."""
+    algos = ("gamfq", "mfq")
+    pipes = {a: build(a, task, env_overrides) for a in algos}
+    acting = dict.fromkeys(algos, float("inf"))
+    update = dict.fromkeys(algos, float("inf"))
+    for _ in range(repeats):  # interleaved, best of N: the machine is noisy
+        for a in algos:
+            acting[a] = min(acting[a], time_acting(pipes[a], steps))
+            update[a] = min(update[a], time_update(pipes[a], batch_size, updates))
+    res = {}
+    for a in algos:
+        flat = pipes[a]["data"].reshape(-1)
+        groups = pipes[a]["groups"]
+        alive = float(sum(flat.get((g, "mask")).sum() for g in groups)) / flat.numel()
+        res[a] = {"acting_steps_s": steps / acting[a], "update_s": update[a], "agents": alive}
+    return res
+
+
 def main() -> None:
     defaults = TrainConfig()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -103,26 +147,21 @@ def main() -> None:
     parser.add_argument("--replay-ratio", type=float, default=defaults.replay_ratio)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3, help="interleaved timings, best kept")
+    parser.add_argument(
+        "--scale",
+        action="store_true",
+        help="also time battle 81 v 81 (map 45) and 256 v 256 (map 80) (a few minutes)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    algos = ("gamfq", "mfq")
-    pipes = {a: build(a, args.task) for a in algos}
-    acting = dict.fromkeys(algos, float("inf"))
-    update = dict.fromkeys(algos, float("inf"))
-    for _ in range(args.repeats):  # interleaved, best of N: the machine is noisy
-        for a in algos:
-            acting[a] = min(acting[a], time_acting(pipes[a], args.steps))
-            update[a] = min(update[a], time_update(pipes[a], args.batch_size, args.updates))
+    base = measure(args.task, args.steps, args.updates, args.batch_size, args.repeats)
     res = {}
-    for a in algos:
-        flat = pipes[a]["data"].reshape(-1)
-        groups = pipes[a]["groups"]
-        alive = float(sum(flat.get((g, "mask")).sum() for g in groups)) / flat.numel()
-        r = {"acting_steps_s": args.steps / acting[a]}
-        r["agent_samples_s"] = args.batch_size * alive / update[a]
+    for a, m in base.items():
+        r = {"acting_steps_s": m["acting_steps_s"]}
+        r["agent_samples_s"] = args.batch_size * m["agents"] / m["update_s"]
         for length in (500, 100):
             n_updates = args.replay_ratio * length / args.batch_size
-            r[f"episode_s_L{length}"] = length / r["acting_steps_s"] + n_updates * update[a]
+            r[f"episode_s_L{length}"] = length / r["acting_steps_s"] + n_updates * m["update_s"]
         res[a] = r
     print(
         f"task={args.task} batch_size={args.batch_size} replay_ratio={args.replay_ratio} threads={args.threads}"
@@ -140,6 +179,47 @@ def main() -> None:
     for length in (500, 100):
         hours = 2000 * res["gamfq"][f"episode_s_L{length}"] / 3600
         print(f"2000-episode GAMFQ self-play, all episodes L={length}: {hours:.2f} h projected")
+    if args.scale and args.task == "battle":
+        print_scale(base, args)
+
+
+def agent_step_costs(m: dict[str, float], batch_size: int, replay_ratio: float) -> dict:
+    """Acting agent-steps/s, training agent-samples/s and the episode cost per agent-step
+    (us; acting plus the default schedule's ``replay_ratio / batch_size`` updates per step)."""
+    act = m["acting_steps_s"] * m["agents"]
+    train = batch_size * m["agents"] / m["update_s"]
+    per_step = 1.0 / m["acting_steps_s"] + replay_ratio / batch_size * m["update_s"]
+    return {"act": act, "train": train, "us": 1e6 * per_step / m["agents"]}
+
+
+def print_scale(base: dict, args: argparse.Namespace) -> None:
+    """Time the :data:`SCALE_POINTS` and print agent-steps/s next to the 25 v 25 point."""
+    points = {"25v25 map 28": base}
+    for n, size in SCALE_POINTS:
+        points[f"{n}v{n} map {size}"] = measure(
+            "battle",
+            max(20, args.steps // 4),
+            max(2, args.updates // 5),
+            args.batch_size,
+            2,
+            {"n_red": n, "n_blue": n, "map_size": size},
+        )
+    print(
+        "\nscale (battle; acting agent-steps/s, training agent-samples/s, episode us per agent-step)"
+    )
+    head = f"{'':16s}{'agents':>8s}"
+    for a in ("gamfq", "mfq"):
+        head += f"{a + ' act':>12s}{a + ' train':>12s}{a + ' us':>10s}"
+    print(head + f"{'us vs 25v25 g/m':>18s}")
+    ref = {a: agent_step_costs(base[a], args.batch_size, args.replay_ratio) for a in base}
+    for label, res in points.items():
+        costs = {a: agent_step_costs(res[a], args.batch_size, args.replay_ratio) for a in res}
+        line = f"{label:16s}{res['gamfq']['agents']:8.0f}"
+        for a in ("gamfq", "mfq"):
+            c = costs[a]
+            line += f"{c['act']:12.0f}{c['train']:12.0f}{c['us']:10.1f}"
+        rel = "/".join(f"{costs[a]['us'] / ref[a]['us']:.2f}" for a in ("gamfq", "mfq"))
+        print(line + f"{rel:>18s}")
 
 
 if __name__ == "__main__":
