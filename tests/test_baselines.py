@@ -236,3 +236,18 @@ def test_cli_multirun_every_algo(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     finals = sorted(sweep.glob("*/checkpoints/final.pt"))
     assert {read_checkpoint(f)["config"]["algo"]["name"] for f in finals} == set(ALGOS)
+
+
+def test_neighborhood_all_reaches_the_algorithms():
+    # the algorithms read env.neighborhood; the env used to have it only as env.task's, so
+    # algo=mfq env.neighborhood=all indexed one group's actions with all-group indices
+    from gamfq_trl.algorithms import gamfq
+    from gamfq_trl.algorithms.base import prev_action_keys
+    from gamfq_trl.envs import make_env
+
+    env = make_env(task="predator_prey", neighborhood="all", seed=0, map_size=16,
+                   n_predator=4, n_prey=2)  # fmt: skip
+    assert env.neighborhood == "all"
+    assert prev_action_keys(env, "prey") == [("predator", "prev_action"), ("prey", "prev_action")]
+    with pytest.raises(ValueError, match="env.neighborhood=team"):
+        gamfq.build(env, "prey", gamfq.GAMFQConfig())

@@ -252,6 +252,11 @@ class MAgentBatchedEnv(EnvBase):
                 H, W, C = self._view_shape[g]
                 self._views[g] = np.zeros((B, self.n_agents[g], C, H, W), dtype=np.float32)
 
+    @property
+    def neighborhood(self) -> str:
+        """``"team"`` or ``"all"``: what ``neighbor_index`` indexes (the task's option)."""
+        return self.task.neighborhood
+
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % 2**31)
