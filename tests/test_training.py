@@ -319,3 +319,12 @@ def test_cli_each_bad_override_is_one_line(tmp_path, override):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and re.search(BAD_OVERRIDES[override], lines[0]), proc.stderr
+
+
+def test_lr_end_decays_the_learning_rate_to_its_end(tmp_path):
+    run_dir, _ = run(tmp_path, "algo.lr=1e-3", "algo.lr_end=1e-4", name="lrd")
+    state = read_checkpoint(run_dir / "checkpoints" / "final.pt")
+    for group in state["groups"].values():  # 2 of 2 episodes done: at the end value
+        assert [g["lr"] for g in group["optimizer"]["param_groups"]] == [pytest.approx(1e-4)]
+    with pytest.raises(ValueError, match="lr_end"):
+        train(compose_config([*TINY, "algo.lr=1e-4", "algo.lr_end=1e-3"]), tmp_path / "bad")

@@ -33,6 +33,8 @@ class QAlgorithmConfig:
         view_encoder: ``mlp`` (the flattened grid, cell-exact) or ``conv`` (two stride-2
             convolutions); see :class:`~gamfq_trl.modules.ObservationEncoder`.
         lr: Adam learning rate.
+        lr_end: if set, the learning rate falls linearly from ``lr`` to ``lr_end`` over the
+            run's ``train.episodes`` (``None``: constant).
         gamma: discount.
         tau: soft target-update rate, applied after every mini-batch.
         loss_function: ``smooth_l1`` (Huber), ``l2`` or ``l1``.
@@ -54,6 +56,7 @@ class QAlgorithmConfig:
     view_grid: bool = False
     view_encoder: str = "mlp"
     lr: float = 5e-4
+    lr_end: float | None = None
     gamma: float = 0.95
     tau: float = 0.005
     loss_function: str = "smooth_l1"
@@ -69,6 +72,13 @@ class QAlgorithmConfig:
         """Reject values that cannot work, with a one-line message naming the option."""
         _check(self.hidden > 0, "hidden", self.hidden, "an integer > 0")
         _check(math.isfinite(self.lr) and self.lr > 0, "lr", self.lr, "a finite number > 0")
+        if self.lr_end is not None:
+            _check(
+                math.isfinite(self.lr_end) and 0 < self.lr_end <= self.lr,
+                "lr_end",
+                self.lr_end,
+                "a number in (0, algo.lr] or null",
+            )
         _check(0.0 <= self.gamma <= 1.0, "gamma", self.gamma, "in [0, 1]")
         _check(0.0 < self.tau <= 1.0, "tau", self.tau, "in (0, 1]")
         _check(

@@ -137,6 +137,18 @@ def build_agents(env: Any, cfg: DictConfig, device: torch.device) -> dict[str, G
     return agents
 
 
+def set_learning_rate(agents: dict[str, GroupAgent], algo: Any, fraction: float) -> None:
+    """``algo.lr_end``: the learning rate ``fraction`` of the way from ``lr`` to ``lr_end``."""
+    lr_end = algo.get("lr_end", None)
+    if lr_end is None:
+        return
+    lr = float(algo.lr) + min(max(fraction, 0.0), 1.0) * (float(lr_end) - float(algo.lr))
+    for agent in agents.values():
+        if agent.optimizer is not None:
+            for group in agent.optimizer.param_groups:
+                group["lr"] = lr
+
+
 def update(
     agents: dict[str, GroupAgent], samples, counters: dict[str, Any]
 ) -> dict[str, torch.Tensor]:
@@ -348,6 +360,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     bar = tqdm(total=total, initial=counters["episodes"], desc="episodes", dynamic_ncols=True)
     for a in agents.values():
         a.set_progress(counters["episodes"] / explore)
+    set_learning_rate(agents, cfg.algo, counters["episodes"] / total)
     stop = StopSignals().install()  # SIGTERM / SIGINT: checkpoint at the batch end, then stop
     try:
         for batch in collector:
@@ -420,6 +433,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 pool.next_batch()
             for a in agents.values():
                 a.set_progress(counters["episodes"] / explore)
+            set_learning_rate(agents, cfg.algo, counters["episodes"] / total)
             done = counters["episodes"] >= total
             if due_checkpoint or done or stop.signum is not None:
                 checkpoint("last.pt")  # a batch boundary: the resumed run continues from here
