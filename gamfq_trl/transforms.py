@@ -138,7 +138,26 @@ def neighbors_within_radius(
     return index, mask
 
 
-class NeighborhoodTransform(Transform):
+class _KeyAdder(Transform):
+    """A stateless transform that computes new keys from the current step's data: the same
+    ``_add`` on every step's next tensordict, on resets, and on a tensordict passed
+    directly (e.g. stored data)."""
+
+    def _add(self, td: TensorDictBase) -> TensorDictBase:
+        raise NotImplementedError
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._add(next_tensordict)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        return self._add(tensordict_reset)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Add the keys to ``tensordict`` in place."""
+        return self._add(tensordict)
+
+
+class NeighborhoodTransform(_KeyAdder):
     """Add ``(g, "neighbor_index")`` / ``(g, "neighbor_mask")`` ``[*B, n, K]`` per group.
 
     Computed at every reset and step from ``(g, position_key)`` (``[*B, n, 2]`` integer grid
@@ -226,16 +245,6 @@ class NeighborhoodTransform(Transform):
             offset += pos[g].shape[-2]
         return td
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._add(next_tensordict)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
-        return self._add(tensordict_reset)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Add the neighbourhood to ``tensordict`` in place (e.g. on stored data)."""
-        return self._add(tensordict)
-
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         sizes = {g: observation_spec[g].shape[-1] for g in self.groups}
         pool = sum(sizes.values()) if self.neighborhood == "all" else None
@@ -252,7 +261,7 @@ class NeighborhoodTransform(Transform):
         return observation_spec
 
 
-class MAgentMinimapPosition(Transform):
+class MAgentMinimapPosition(_KeyAdder):
     """Add ``(g, "position")`` int64 ``[*B, n, 2]``, the agents' grid ``(x, y)`` decoded from a
     MAgent2 observation made with ``minimap_mode=True``.
 
@@ -311,16 +320,6 @@ class MAgentMinimapPosition(Transform):
             pos = (obs[..., 0, 0, -2:] * self.map_size).round().long()
             td.set((g, self.position_key), torch.where(alive.unsqueeze(-1), pos, -1))
         return td
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._add(next_tensordict)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
-        return self._add(tensordict_reset)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Add the positions to ``tensordict`` in place."""
-        return self._add(tensordict)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for g in self.groups:
