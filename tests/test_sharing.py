@@ -79,13 +79,23 @@ def test_shared_network_default_follows_the_task():
     assert use_shared_network(compose_config(["env=battle"]))
     assert use_shared_network(compose_config(["env=battle_gathering"]))
     assert not use_shared_network(compose_config(["env=predator_prey"]))
-    assert not use_shared_network(compose_config(["env=battle", "train.opponent_pool=2"]))
+    assert use_shared_network(compose_config(["env=battle", "train.opponent_pool=2"]))
 
 
-def test_shared_network_with_opponent_pool_is_refused(tmp_path):
-    cfg = compose_config([*TINY, "train.shared_network=true", "train.opponent_pool=2"])
-    with pytest.raises(ValueError, match="cannot be combined"):
-        train(cfg, tmp_path / "run")
+def test_shared_network_learns_from_the_live_side_against_a_snapshot(tmp_path):
+    pool = ["train.opponent_pool=2", "train.pool_every=1", "train.pool_probability=1.0"]
+    over = ["algo=mfq", "algo.hidden=16", "train.shared_network=true", "train.episodes=6"]
+    run = _train(tmp_path / "run", [*over, *pool])
+    records = read_episode_log(run / "episodes.jsonl")
+    # episode 1 is self-play: both teams' 10 world steps per batch enter the one buffer, so
+    # 2 x 10 entries x replay ratio 2 / batch 4 = 10 updates per batch, 2 batches per episode
+    assert records[0]["snapshot_opponent"] == "" and records[0]["updates"] == 20
+    # afterwards every batch is played against a snapshot: only the live side's 10 entries,
+    # 5 updates per batch, whichever side the snapshot plays, the owner's ("red") included
+    sides = {r["snapshot_opponent"] for r in records[1:]}
+    assert sides == {"red", "blue"}
+    steps = [b["updates"] - a["updates"] for a, b in zip(records, records[1:], strict=False)]
+    assert steps == [10] * (len(records) - 1)
 
 
 def _train(run_dir, extra):

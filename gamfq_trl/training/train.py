@@ -77,11 +77,6 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
-    if t.shared_network is True and int(t.opponent_pool):
-        raise ValueError(
-            "train.shared_network=true and train.opponent_pool>0 cannot be combined "
-            "(a snapshot would replace the network both teams play); set one of them off"
-        )
     if not 0.0 <= float(t.pool_probability) <= 1.0:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
@@ -97,10 +92,11 @@ def snapshot_name(episode: int) -> str:
 
 def use_shared_network(cfg: DictConfig) -> bool:
     """``train.shared_network``, with ``null`` (the default) meaning: on for tasks whose two
-    groups are the same agent type (battle tasks), unless an opponent pool is used."""
+    groups are the same agent type (battle tasks). With an opponent pool, a batch played
+    against a snapshot trains the shared network from the live side only."""
     choice = cfg.train.shared_network
     if choice is None:
-        return cfg.env.task in SYMMETRIC_TASKS and not int(cfg.train.opponent_pool)
+        return cfg.env.task in SYMMETRIC_TASKS
     return bool(choice)
 
 
@@ -207,28 +203,37 @@ def learn(
     buffers: dict[str, TensorDictReplayBuffer],
     cfg: DictConfig,
     counters: dict[str, Any],
+    players: list[str] | None = None,
 ) -> dict[str, float]:
     """All updates after one collected batch, averaged for logging.
 
+    ``players``: the groups whose side of the batch is learned from (default: all; a group
+    played by an opponent-pool snapshot is left out). A group that shares another's network
+    updates that owner.
+
     Off-policy agents: ``replay_ratio * new steps / batch_size`` replay mini-batches once the
     buffer holds ``warmup_steps``. On-policy agents (MFAC): one pass over the fresh batch."""
-    owners = {g: a for g, a in agents.items() if a.shared_with is None}
+    players = list(agents) if players is None else players
+    played: dict[str, list[str]] = {}  # owner -> the groups that played it and learn
+    for g in players:
+        played.setdefault(agents[g].shared_with or g, []).append(g)
+    owners = {o: agents[o] for o in played}
     off = {g: a for g, a in owners.items() if not a.on_policy}
     off = {g: a for g, a in off.items() if len(buffers[g]) >= int(cfg.train.warmup_steps)}
     on = {g: a for g, a in owners.items() if a.on_policy}
     results: list[dict[str, torch.Tensor]] = []
     if off:
-        # a shared network gets one buffer entry per playing group and world step
-        share = 1 + sum(a.shared_with is not None for a in agents.values())
+        # a shared network gets one buffer entry per learning group and world step
+        share = max(len(played[o]) for o in off)
         new_entries = batch.numel() * share
         n = math.ceil(float(cfg.train.replay_ratio) * new_entries / int(cfg.train.batch_size))
         for _ in range(n):
             results.append(update(off, {g: buffers[g].sample() for g in off}, counters))
     if on:
-        flat = batch.reshape(-1)
-        for g, a in agents.items():
-            if a.shared_with is not None and a.shared_with in on:
-                flat = torch.cat([flat, swap_groups(flat, a.shared_with, g)])
+        whole = batch.reshape(-1)
+        parts = [whole] if any(o in played[o] for o in on) else []
+        parts += [swap_groups(whole, o, g) for o in on for g in played[o] if g != o]
+        flat = torch.cat(parts) if len(parts) > 1 else parts[0]
         order = torch.randperm(flat.numel(), device=flat.device)
         for idx in order.split(int(cfg.train.batch_size)):
             results.append(update(on, flat[idx], counters))
@@ -368,7 +373,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 break
             counters["env_steps"] += batch.numel()
             snapshot_group = pool.opponent if pool is not None else None
-            learners = {g: a for g, a in agents.items() if g != snapshot_group}
+            learners = [g for g in agents if g != snapshot_group]
             replay = batch
             if int(t.n_step) > 1 and buffers:
                 replay = n_step_transitions(
@@ -380,7 +385,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                     steps = replay if owner == g else swap_groups(replay, owner, g)
                     keys = agents[owner].loss.in_keys
                     buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
-            loss_log = learn(learners, batch, buffers, cfg, counters) or loss_log
+            loss_log = learn(agents, batch, buffers, cfg, counters, learners) or loss_log
             stats = batch_stats(batch, agents)
             due_eval = due_pool = due_checkpoint = False
             for rec in tracker.update(batch):
