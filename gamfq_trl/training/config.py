@@ -45,7 +45,11 @@ class TrainConfig:
             see :mod:`gamfq_trl.training.nstep`). Off-policy algorithms only.
         shared_network: one network plays and learns for both (symmetric) groups, from both
             teams' transitions (battle tasks only); ``null`` (default): on for the battle
-            tasks unless ``opponent_pool`` > 0, off for predator_prey.
+            tasks, off for predator_prey. With an opponent pool, a batch played against a
+            snapshot trains the shared network from the live side only.
+        team_reward: fraction of each agent's learning reward replaced by its team's mean
+            reward at that step (0: the paper's individual rewards); see
+            :mod:`gamfq_trl.training.team_reward`.
     """
 
     episodes: int = 400
@@ -68,6 +72,7 @@ class TrainConfig:
     pool_probability: float = 0.5
     shared_network: bool | None = None
     n_step: int = 1
+    team_reward: float = 0.0
     snapshot_every: int = 0
 
 

@@ -44,6 +44,7 @@ from gamfq_trl.training.run_state import (
     trim_logs,
 )
 from gamfq_trl.training.sharing import SYMMETRIC_TASKS, share_network, swap_groups
+from gamfq_trl.training.team_reward import mix_team_reward
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -77,6 +78,10 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
+    if not 0.0 <= float(t.team_reward) <= 1.0:
+        raise ValueError(
+            f"train.team_reward={t.team_reward} must be in [0, 1] (0: individual rewards)"
+        )
     if not 0.0 <= float(t.pool_probability) <= 1.0:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
     get_algorithm(cfg.algo.name)
@@ -374,10 +379,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             counters["env_steps"] += batch.numel()
             snapshot_group = pool.opponent if pool is not None else None
             learners = [g for g in agents if g != snapshot_group]
-            replay = batch
+            signal = mix_team_reward(batch, list(agents), float(t.team_reward))
+            replay = signal
             if int(t.n_step) > 1 and buffers:
                 replay = n_step_transitions(
-                    batch, list(agents), int(t.n_step), float(cfg.algo.gamma)
+                    signal, list(agents), int(t.n_step), float(cfg.algo.gamma)
                 )
             for g in learners:
                 owner = agents[g].shared_with or g
@@ -385,7 +391,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                     steps = replay if owner == g else swap_groups(replay, owner, g)
                     keys = agents[owner].loss.in_keys
                     buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
-            loss_log = learn(agents, batch, buffers, cfg, counters, learners) or loss_log
+            loss_log = learn(agents, signal, buffers, cfg, counters, learners) or loss_log
             stats = batch_stats(batch, agents)
             due_eval = due_pool = due_checkpoint = False
             for rec in tracker.update(batch):
