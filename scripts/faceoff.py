@@ -37,6 +37,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--weights",
+        choices=("online", "target"),
+        default=None,
+        help="network weights trained runs play with (default: each run's train.eval_weights)",
+    )
     return p.parse_args(argv)
 
 
@@ -55,8 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.rounds < 1 or args.num_envs < 1:
             raise ValueError(f"--rounds {args.rounds} and --num-envs {args.num_envs} must be >= 1")
-        s1 = load_run(args.run1, args.which)
-        s2 = load_run(args.run2, args.which)
+        s1 = load_run(args.run1, args.which, args.weights)
+        s2 = load_run(args.run2, args.which, args.weights)
         check_same_task(s1, s2, task=args.task)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -5,7 +5,7 @@
 
 For every run and every snapshot ``checkpoints/epNNNNN.pt`` whose episode is a multiple of
 ``--every`` (plus ``final``), plays ``--rounds`` greedy side-swapped rounds per opponent and
-writes ``<out>/<parent>_<run>_curve.csv`` (episode, opponent, wins, rounds, win rate, Wilson 95%,
+writes ``<out>/<parent>_<run>[_<weights>]_curve.csv`` (episode, opponent, wins, rounds, win rate, Wilson 95%,
 attack accuracy, reach use) and a PNG of the win rates. Rows already in the CSV are not
 played again, so the command can be rerun as a run progresses.
 """
@@ -33,6 +33,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--rounds", type=int, default=20, help="rounds per face-off")
     p.add_argument("--out", default=None, help="output folder (default: each run's folder)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--weights",
+        choices=("online", "target"),
+        default=None,
+        help="network weights trained runs play with (default: each run's train.eval_weights)",
+    )
     return p.parse_args(argv)
 
 
@@ -59,7 +65,7 @@ def score_run(run: Path, args: argparse.Namespace, opponents: list[str]) -> Path
 
     out_dir = Path(args.out) if args.out else run
     out_dir.mkdir(parents=True, exist_ok=True)
-    name = f"{run.parent.name}_{run.name}"
+    name = f"{run.parent.name}_{run.name}" + (f"_{args.weights}" if args.weights else "")
     path = out_dir / f"{name}_curve.csv"
     rows: list[dict] = []
     if path.exists():
@@ -70,7 +76,7 @@ def score_run(run: Path, args: argparse.Namespace, opponents: list[str]) -> Path
         for opp in opponents:
             if (which, opp) in done:
                 continue
-            side = load_run(run, which)
+            side = load_run(run, which, args.weights)
             s = faceoff(side, opp, rounds=args.rounds, seed=args.seed, progress=False).summary()
             rows.append(
                 {

@@ -56,6 +56,8 @@ class LoadedRun:
         agents: group -> ``GroupAgent`` with loaded networks (empty for a fixed opponent).
         which: which checkpoint was loaded (``final``/``best``/``last``), ``None`` if fixed.
         seed: the training seed, ``None`` if fixed.
+        weights: the network weights it plays with (``online`` / ``target``, see
+            ``train.eval_weights``), ``None`` if fixed.
     """
 
     path: Path | None
@@ -66,6 +68,7 @@ class LoadedRun:
     agents: dict[str, Any] = field(default_factory=dict)
     which: str | None = None
     seed: int | None = None
+    weights: str | None = None
 
     @property
     def is_fixed(self) -> bool:
@@ -131,8 +134,12 @@ def _resolve_checkpoint(path: Path, which: str) -> Path:
     return ckpt
 
 
-def load_run(path: str | Path, which: str = "final") -> LoadedRun:
+def load_run(path: str | Path, which: str = "final", weights: str | None = None) -> LoadedRun:
     """Load a run directory's ``checkpoints/<which>.pt`` and rebuild its agents.
+
+    ``weights``: ``online`` or ``target`` (the soft-updated target network, see
+    :mod:`gamfq_trl.training.weights`); ``None`` (default) follows the run's own
+    ``train.eval_weights`` (``online`` for runs trained before that option).
 
     ``path`` may also be a ``.pt`` file, or ``"random"`` / ``"chaser"`` / ``"scripted"`` for a fixed
     opponent. Every failure raises :class:`RunError` with one line naming the path and what
@@ -142,7 +149,10 @@ def load_run(path: str | Path, which: str = "final") -> LoadedRun:
     from gamfq_trl.algorithms import build_agent
     from gamfq_trl.envs import make_env
     from gamfq_trl.training.checkpoint import load_agents, read_checkpoint
+    from gamfq_trl.training.weights import EVAL_WEIGHTS, load_target_weights
 
+    if weights is not None and weights not in EVAL_WEIGHTS:
+        raise RunError(f"weights={weights!r} is not allowed; expected one of {list(EVAL_WEIGHTS)}")
     if str(path) in FIXED_OPPONENTS:
         return LoadedRun(path=None, label=str(path), algo=str(path), task=None)
     path = Path(path)
@@ -168,6 +178,13 @@ def load_run(path: str | Path, which: str = "final") -> LoadedRun:
         load_agents(state, agents, optimizers=False)
     except Exception as err:  # a config or state dict that does not fit this code
         raise RunError(f"{ckpt}: cannot rebuild the agents ({_first_line(err)})") from None
+    if weights is None:
+        weights = str(dict(config.get("train") or {}).get("eval_weights", "online"))
+    if weights == "target":
+        try:
+            load_target_weights(agents)
+        except ValueError as err:
+            raise RunError(f"{ckpt}: {err}") from None
     for agent in agents.values():
         agent.policy.eval()
     seed = config.get("seed")
@@ -181,6 +198,7 @@ def load_run(path: str | Path, which: str = "final") -> LoadedRun:
         agents=agents,
         which=ckpt.stem,
         seed=None if seed is None else int(seed),
+        weights=weights,
     )
 
 

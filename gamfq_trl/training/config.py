@@ -47,6 +47,10 @@ class TrainConfig:
             teams' transitions (battle tasks only); ``null`` (default): on for the battle
             tasks, off for predator_prey. With an opponent pool, a batch played against a
             snapshot trains the shared network from the live side only.
+        eval_weights: the weights the greedy policy plays with outside training (in-training
+            evaluation, ``best.pt`` selection, later face-offs): ``online`` or ``target`` (the
+            soft-updated target network, a Polyak average of the online weights); see
+            :mod:`gamfq_trl.training.weights`.
         team_reward: fraction of each agent's learning reward replaced by its team's mean
             reward at that step (0: the paper's individual rewards); see
             :mod:`gamfq_trl.training.team_reward`.
@@ -73,6 +77,7 @@ class TrainConfig:
     shared_network: bool | None = None
     n_step: int = 1
     team_reward: float = 0.0
+    eval_weights: str = "online"
     snapshot_every: int = 0
 
 

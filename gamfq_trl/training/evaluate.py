@@ -3,11 +3,13 @@ fixed opponents (random, chaser, scripted), both sides, with Wilson intervals.""
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 from gamfq_trl.algorithms import GroupAgent
 from gamfq_trl.evaluation.opponents import OPPONENTS
+from gamfq_trl.training.weights import target_weights
 
 FIXED_OPPONENTS = OPPONENTS
 """Opponent names allowed in ``train.eval_opponents``."""
@@ -22,7 +24,8 @@ def evaluate_against_fixed(
     num_envs: int,
     seed: int,
 ) -> dict[str, float]:
-    """Face-offs of the current agents against each fixed opponent.
+    """Face-offs of the current agents against each fixed opponent, played with the weights
+    ``config["train"]["eval_weights"]`` names (the online weights are restored afterwards).
 
     Returns, per opponent ``o``: ``eval/<o>/win_rate``, ``.../win_low``, ``.../win_high``
     (Wilson 95%), ``.../margin`` (mean survivors of ours minus theirs),
@@ -47,8 +50,10 @@ def evaluate_against_fixed(
     )
     out: dict[str, float] = {}
     wins, margins = [], []
+    weights = config.get("train", {}).get("eval_weights", "online")
     for opp in opponents:
-        res = faceoff(current, opp, rounds=rounds, num_envs=num_envs, seed=seed, progress=False)
+        with target_weights(agents) if weights == "target" else nullcontext():
+            res = faceoff(current, opp, rounds=rounds, num_envs=num_envs, seed=seed, progress=False)
         s = res.summary()
         margin = float(s["side1_mean_survivors"] - s["side2_mean_survivors"])
         out[f"eval/{opp}/win_rate"] = float(s["win_rate"])

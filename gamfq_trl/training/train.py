@@ -45,6 +45,7 @@ from gamfq_trl.training.run_state import (
 )
 from gamfq_trl.training.sharing import SYMMETRIC_TASKS, share_network, swap_groups
 from gamfq_trl.training.team_reward import mix_team_reward
+from gamfq_trl.training.weights import EVAL_WEIGHTS
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -78,6 +79,11 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
+    if t.eval_weights not in EVAL_WEIGHTS:
+        raise ValueError(
+            f"train.eval_weights={t.eval_weights!r} is not allowed; expected one of "
+            f"{list(EVAL_WEIGHTS)}"
+        )
     if not 0.0 <= float(t.team_reward) <= 1.0:
         raise ValueError(
             f"train.team_reward={t.team_reward} must be in [0, 1] (0: individual rewards)"
