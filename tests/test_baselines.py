@@ -78,7 +78,7 @@ def test_mean_action_matches_hand_computation(name):
     agents, td = rollout(name)
     for g in GROUPS:
         assert td[g, "neighbor_mask"].any(), "no neighbours in the rollout: the check is void"
-        head_in = agents[g].value_network[-1].in_keys  # the Q head (MFAC: also the last)
+        head_in = agents[g].value_network.module["q_head"].in_keys
         if name == "iql":
             assert (g, "mean_action") not in head_in
             assert (g, "mean_action") not in td.keys(True)

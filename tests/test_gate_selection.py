@@ -86,9 +86,11 @@ def test_default_gate_loss_terms_train_the_attention() -> None:
     cfg = GAMFQConfig(hidden=16, gat_hidden=16, gat_heads=2, recurrent=True)  # state: "hidden"
     modules = gate_modules(GROUP, cfg)
     net = TensorDictSequential(
-        ObservationEncoder(4, 16, group=GROUP, out_keys=[(GROUP, "hidden")]),
-        *modules,
-        QHead(16, 3, 16, group=GROUP),
+        {
+            "encoder": ObservationEncoder(4, 16, group=GROUP, out_keys=[(GROUP, "hidden")]),
+            **modules,
+            "q_head": QHead(16, 3, 16, group=GROUP),
+        }
     )
     loss = MeanFieldDQNLoss(net, gamma=0.0, group=GROUP, **gate_loss_options(cfg))
     out = loss(td)
@@ -96,7 +98,7 @@ def test_default_gate_loss_terms_train_the_attention() -> None:
     out["loss"].backward(
         retain_graph=True
     )  # the TD loss alone: no gradient to the gate through the sample
-    params = loss.q_network_params["module", "3"]  # the hard attention
+    params = loss.q_network_params["module", "hard_attention"]
     assert all(p.grad is None or (p.grad == 0).all() for p in params.values(True, True))
     (out["loss_gate_prior"] + out["loss_gate_score"]).backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in params.values(True, True))

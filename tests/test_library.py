@@ -4,6 +4,7 @@ on a stock MAgent2 PettingZoo env from public names only (nothing from ``example
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 import torch
@@ -232,3 +233,22 @@ def test_gamfq_on_stock_magent2_with_torchrl_collector():
     for g, loss in losses.items():
         change = sum(float((p - q).abs().sum()) for p, q in zip(loss.parameters(), before[g]))
         assert change > 0, g
+
+
+@pytest.mark.parametrize("algo", ["gamfq", "mfac"])
+def test_checkpoint_keys_name_the_modules(algo):
+    """Parameter keys name the module they belong to (``...gat.module.att_self``), not its
+    position in the sequence (``...module.3.module.att_self``)."""
+    from gamfq_trl.algorithms import build_agent
+    from gamfq_trl.envs import make_env
+
+    env = make_env("battle", n_red=4, n_blue=4, map_size=16, max_steps=20)
+    agent = build_agent(algo, env, "red", {"hidden": 8, "recurrent": True})
+    keys = list(agent.loss.state_dict())
+    names = ["encoder", "lstm", "q_head"]
+    names += ["message", "gat", "hard_attention"] if algo == "gamfq" else ["actor_head"]
+    for name in names:
+        assert any(f"_params.module.{name}.module." in k for k in keys), (name, keys)
+    assert not [k for k in keys if re.search(r"_params\.module\.\d+\.", k)], keys
+    policy_keys = list(agent.policy.state_dict())
+    assert any(k.startswith("module.value_network.module.encoder.") for k in policy_keys)

@@ -281,3 +281,39 @@ def test_cli_sigkill_at_a_random_episode_then_resume_equals_the_uninterrupted_ru
     got, want = rows(tmp_path / "cut"), rows(tmp_path / "full")
     assert [r["episode"] for r in got] == list(range(1, total + 1)), (kill_at, logged)
     assert got == want, f"killed after episode {kill_at} ({logged} logged)"
+
+
+def test_checkpoints_from_before_the_modules_were_named_still_load():
+    """Checkpoints with positional keys (``q_network_params.module.4.module.att_self``, before
+    the modules were named) load into today's agents, and the policy snapshots with them."""
+    from gamfq_trl.algorithms import build_agent
+    from gamfq_trl.envs import make_env
+    from gamfq_trl.training.checkpoint import load_agents, named_keys
+
+    env = make_env("battle", n_red=4, n_blue=4, map_size=16, max_steps=20)
+    agents = {"red": build_agent("gamfq", env, "red", {"hidden": 8, "recurrent": True})}
+    names = list(agents["red"].value_network.module)  # encoder, lstm, message, gat, ...
+
+    def positional(state: dict, renames: dict[str, str]) -> dict:
+        out = {}
+        for key, value in state.items():
+            for new, old in renames.items():
+                key = key.replace(new, old)
+            out[key] = value
+        return out
+
+    new = {k: v.clone() for k, v in agents["red"].loss.state_dict().items()}
+    old = positional(
+        new, {f"params.module.{n}.": f"params.module.{i}." for i, n in enumerate(names)}
+    )
+    assert "q_network_params.module.4.module.norm.weight" in old  # the hard attention
+    old = {k: v + 1.0 if v.is_floating_point() else v for k, v in old.items()}
+    load_agents({"groups": {"red": {"loss": old, "optimizer": None}}}, agents)
+    for k, v in agents["red"].loss.state_dict().items():
+        if v.is_floating_point():
+            torch.testing.assert_close(v, new[k] + 1.0)
+    policy = agents["red"].policy.state_dict()
+    renames = {f"value_network.module.{n}.": f"0.module.{i}." for i, n in enumerate(names)}
+    old_policy = positional(policy, {**renames, "module.selector.": "module.1."})
+    assert "module.0.module.0.module.mlp.0.weight" in old_policy
+    assert list(named_keys(old_policy, policy)) == list(policy)

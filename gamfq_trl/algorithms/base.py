@@ -174,27 +174,28 @@ class GroupAgent:
 
 def build_trunk(
     env: Any, group: str, cfg: QAlgorithmConfig
-) -> tuple[list[TensorDictModuleBase], tuple[str, str], list[Any]]:
-    """Encoder (+ LSTM): returns the modules, the state key the heads read, and primers."""
+) -> tuple[dict[str, TensorDictModuleBase], tuple[str, str], list[Any]]:
+    """Encoder (+ LSTM): returns the modules by name (``encoder``, ``lstm``: the names their
+    parameters carry in checkpoints), the state key the heads read, and primers."""
     view_shape = None
     if cfg.view_grid:
         view_spec = env.observation_spec.get((group, "view"), None)
         if view_spec is None:
             raise ValueError("algo.view_grid=true needs the env built with env.view_grid=true")
         view_shape = tuple(view_spec.shape[-3:])  # C, H, W
-    modules: list[TensorDictModuleBase] = [
-        ObservationEncoder(
+    modules: dict[str, TensorDictModuleBase] = {
+        "encoder": ObservationEncoder(
             env.obs_dim[group],
             cfg.hidden,
             group=group,
             view_shape=view_shape,
             view_encoder=cfg.view_encoder,
         )
-    ]
+    }
     primers: list[Any] = []
     if cfg.recurrent:
         lstm = MultiAgentLSTM(cfg.hidden, cfg.hidden, group=group, n_agents=env.n_agents[group])
-        modules.append(lstm)
+        modules["lstm"] = lstm
         primers.append(lstm.make_tensordict_primer())
     return modules, trunk_state_key(group, cfg), primers
 

@@ -105,13 +105,15 @@ class GAMFQConfig(QAlgorithmConfig):
 
 def gate_modules(
     group: str, cfg: GAMFQConfig, prev_keys: list[NestedKey] | None = None
-) -> list[TensorDictModuleBase]:
+) -> dict[str, TensorDictModuleBase]:
     """Message -> GAT -> hard attention -> gated mean action, from the trunk's state
-    (``(group, "hidden")``, or ``(group, "embedding")`` without the LSTM)."""
+    (``(group, "hidden")``, or ``(group, "embedding")`` without the LSTM), by name
+    (``message``, ``gat``, ``hard_attention``, ``mean_action``: the names their parameters
+    carry in checkpoints; compose them with ``TensorDictSequential({...})``)."""
     gate = GATES[cfg.gate]
     features = [(group, "node_feature")] + ([(group, "message")] if gate.own_message else [])
-    return [
-        MessageEncoder(
+    return {
+        "message": MessageEncoder(
             cfg.hidden,
             cfg.gat_hidden,
             group=group,
@@ -120,8 +122,8 @@ def gate_modules(
             detach_input=gate.estimator == "score_function" or gate.budget,
             in_keys=[trunk_state_key(group, cfg)],
         ),
-        GATScheduler(cfg.gat_hidden, cfg.gat_hidden, cfg.gat_heads, group=group),
-        HardAttention(
+        "gat": GATScheduler(cfg.gat_hidden, cfg.gat_hidden, cfg.gat_heads, group=group),
+        "hard_attention": HardAttention(
             cfg.gat_hidden * len(features),
             cfg.gat_hidden,
             tau=cfg.gumbel_tau,
@@ -129,8 +131,10 @@ def gate_modules(
             group=group,
             feature_keys=features,
         ),
-        MeanActionAggregator(group=group, prev_action_keys=prev_keys, gate_key=(group, "gate")),
-    ]
+        "mean_action": MeanActionAggregator(
+            group=group, prev_action_keys=prev_keys, gate_key=(group, "gate")
+        ),
+    }
 
 
 def gate_loss_options(cfg: GAMFQConfig) -> dict[str, float]:

@@ -26,12 +26,12 @@ class RandomGateConfig(QAlgorithmConfig):
 
 def build(env: Any, group: str, cfg: RandomGateConfig) -> GroupAgent:
     """Build the random-gate GAMFQ agent of ``group``."""
-    modules = [
-        RandomGate(cfg.keep_probability, group=group),
-        MeanActionAggregator(
+    modules = {
+        "gate": RandomGate(cfg.keep_probability, group=group),
+        "mean_action": MeanActionAggregator(
             group=group, prev_action_keys=prev_action_keys(env, group), gate_key=(group, "gate")
         ),
-    ]
+    }
     return build_q_agent(env, group, cfg, modules, stats_keys={"keep_fraction": (group, "gate")})
 
 

@@ -10,7 +10,7 @@ from gamfq_trl.algorithms.mean_field_q import build_q_agent
 
 def build(env: Any, group: str, cfg: QAlgorithmConfig) -> GroupAgent:
     """Build the IQL agent of ``group``."""
-    return build_q_agent(env, group, cfg, [], use_mean_action=False)
+    return build_q_agent(env, group, cfg, {}, use_mean_action=False)
 
 
 CONFIG = QAlgorithmConfig

@@ -23,16 +23,20 @@ def build_q_agent(
     env: Any,
     group: str,
     cfg: QAlgorithmConfig,
-    mean_action_modules: list[TensorDictModuleBase],
+    mean_action_modules: dict[str, TensorDictModuleBase],
     *,
     use_mean_action: bool = True,
     stats_keys: dict[str, Any] | None = None,
     loss_options: dict[str, Any] | None = None,
 ) -> GroupAgent:
     """Compose ``trunk + mean_action_modules + QHead`` with a :class:`MeanFieldDQNLoss`
-    (``loss_options``: extra keyword arguments of the loss, e.g. GAMFQ's gate terms)."""
+    (``loss_options``: extra keyword arguments of the loss, e.g. GAMFQ's gate terms).
+
+    The modules are named (``encoder``, ``lstm``, the ``mean_action_modules`` keys,
+    ``q_head``), so parameter keys read ``q_network_params.module.gat.module.att_self``; the
+    policy is ``{"value_network": ..., "selector": ...}``."""
     trunk, state_key, primers = build_trunk(env, group, cfg)
-    for mod in mean_action_modules:
+    for mod in mean_action_modules.values():
         if hasattr(mod, "make_primer"):
             primers.append(mod.make_primer(env.n_agents[group]))
     head = QHead(
@@ -43,9 +47,9 @@ def build_q_agent(
         state_key=state_key,
         mean_action=use_mean_action,
     )
-    value_network = TensorDictSequential(*trunk, *mean_action_modules, head)
+    value_network = TensorDictSequential({**trunk, **mean_action_modules, "q_head": head})
     selector = make_selector(group, cfg)
-    policy = TensorDictSequential(value_network, selector)
+    policy = TensorDictSequential({"value_network": value_network, "selector": selector})
     loss = MeanFieldDQNLoss(
         value_network,
         gamma=cfg.gamma,

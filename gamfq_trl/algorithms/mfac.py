@@ -43,11 +43,18 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
     """Build the MFAC agent of ``group``."""
     trunk, state_key, primers = build_trunk(env, group, cfg)
     n_actions = env.n_actions[group]
+    # named modules: parameter keys read ``network_params.module.actor_head.module...``
     network = TensorDictSequential(
-        *trunk,
-        MeanActionAggregator(group=group, prev_action_keys=prev_action_keys(env, group)),
-        ActorHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
-        QHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
+        {
+            **trunk,
+            "mean_action": MeanActionAggregator(
+                group=group, prev_action_keys=prev_action_keys(env, group)
+            ),
+            "actor_head": ActorHead(
+                cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key
+            ),
+            "q_head": QHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
+        }
     )
     # the actor's own softmax is the exploration: a fixed temperature, no schedule
     selector = BoltzmannActionSelector(
@@ -69,7 +76,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
     )
     agent = GroupAgent(
         group=group,
-        policy=TensorDictSequential(network, selector),
+        policy=TensorDictSequential({"value_network": network, "selector": selector}),
         value_network=network,
         selector=selector,
         loss=loss,

@@ -13,7 +13,7 @@ from gamfq_trl.modules import MeanActionAggregator
 def build(env: Any, group: str, cfg: QAlgorithmConfig) -> GroupAgent:
     """Build the MFQ agent of ``group``."""
     agg = MeanActionAggregator(group=group, prev_action_keys=prev_action_keys(env, group))
-    return build_q_agent(env, group, cfg, [agg])
+    return build_q_agent(env, group, cfg, {"mean_action": agg})
 
 
 CONFIG = QAlgorithmConfig

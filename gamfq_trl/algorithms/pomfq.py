@@ -34,7 +34,7 @@ def build(env: Any, group: str, cfg: POMFQConfig) -> GroupAgent:
         prev_action_keys=prev_action_keys(env, group),
         n_agents=env.n_agents[group],
     )
-    return build_q_agent(env, group, cfg, [dirichlet])
+    return build_q_agent(env, group, cfg, {"mean_action": dirichlet})
 
 
 CONFIG = POMFQConfig

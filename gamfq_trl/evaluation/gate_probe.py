@@ -117,9 +117,13 @@ def train_gate_probe(
     td, _ = gate_task_batch(generator)
     obs_dim, actions = td[GROUP, "observation"].shape[-1], td[GROUP, "prev_action"].shape[-1]
     network = TensorDictSequential(
-        ObservationEncoder(obs_dim, hidden, group=GROUP, out_keys=[(GROUP, "hidden")]),
-        *gate_modules(GROUP, cfg),
-        QHead(hidden, actions, hidden, group=GROUP),
+        {
+            "encoder": ObservationEncoder(
+                obs_dim, hidden, group=GROUP, out_keys=[(GROUP, "hidden")]
+            ),
+            **gate_modules(GROUP, cfg),
+            "q_head": QHead(hidden, actions, hidden, group=GROUP),
+        }
     )
     loss = MeanFieldDQNLoss(
         network,

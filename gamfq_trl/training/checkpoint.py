@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import shutil
 import sys
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -170,10 +172,37 @@ def load_agents(state: dict[str, Any], agents: dict[str, GroupAgent], optimizers
     if missing:
         raise ValueError(f"checkpoint has no group(s) {missing}; it has {sorted(state['groups'])}")
     for g, agent in agents.items():
-        agent.loss.load_state_dict(state["groups"][g]["loss"])
+        saved = state["groups"][g]["loss"]
+        agent.loss.load_state_dict(named_keys(saved, agent.loss.state_dict().keys()))
         opt_state = state["groups"][g]["optimizer"]
         if optimizers and agent.optimizer is not None and opt_state is not None:
             agent.optimizer.load_state_dict(opt_state)
+
+
+_POSITION = re.compile(r"\d+")
+_NAME = re.compile(r"[A-Za-z_]\w*")
+
+
+def named_keys(saved: Mapping[str, Any], expected: Iterable[str]) -> Mapping[str, Any]:
+    """``saved`` with the keys of a checkpoint written before the networks' modules were
+    named (``q_network_params.module.3.module.att_self``) renamed to the ``expected`` ones
+    (``q_network_params.module.hard_attention.module.att_self``); any other ``saved`` as is.
+
+    The modules kept their order, so the i-th saved key becomes the i-th expected one where
+    the two differ only in positions (``module.<i>.``) the new key names."""
+    expected = list(expected)
+    if list(saved) == expected or len(saved) != len(expected):
+        return saved
+    renamed = {}
+    for old, new in zip(saved, expected, strict=True):
+        a, b = old.split("."), new.split(".")
+        if len(a) != len(b) or not all(
+            x == y or (_POSITION.fullmatch(x) and _NAME.fullmatch(y) and i and a[i - 1] == "module")
+            for i, (x, y) in enumerate(zip(a, b, strict=True))
+        ):
+            return saved  # not the old layout of this network: let load_state_dict say so
+        renamed[new] = saved[old]
+    return renamed
 
 
 def restore_rng(state: dict[str, Any]) -> None:

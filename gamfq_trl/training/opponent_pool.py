@@ -12,6 +12,8 @@ from typing import Any
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from gamfq_trl.training.checkpoint import named_keys
+
 
 class SwitchablePolicy(TensorDictModuleBase):
     """Acts with the live policy, or with a frozen snapshot while ``use_snapshot`` is set.
@@ -89,4 +91,5 @@ class OpponentPool:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore snapshots from :meth:`state_dict`."""
         for g, snaps in state.items():
-            self.snapshots[g].extend(snaps)
+            keys = list(self.policies[g].frozen.state_dict())
+            self.snapshots[g].extend(named_keys(s, keys) for s in snaps)

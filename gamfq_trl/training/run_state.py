@@ -23,6 +23,7 @@ from typing import Any
 import torch
 from torchrl.collectors import Collector
 
+from gamfq_trl.training.checkpoint import named_keys
 from gamfq_trl.training.episode_stats import EpisodeTracker
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
 
@@ -85,7 +86,7 @@ def restore_run_state(
     vars(tracker).update(copy.deepcopy(state["tracker"]))
     for g, p in acting.items():
         p.use_snapshot = state["acting"][g]["use_snapshot"]
-        p.frozen.load_state_dict(state["acting"][g]["frozen"])
+        p.frozen.load_state_dict(named_keys(state["acting"][g]["frozen"], p.frozen.state_dict()))
     if state["buffers"] is not None:
         for g, b in buffers.items():  # checkpoints load on the CPU: back to the storage device
             b.load_state_dict(_to_device(state["buffers"][g], b.storage.device))
