@@ -2,6 +2,14 @@
 
 Both groups run the same algorithm with their own networks, optimizers and target networks,
 and both learn. One collector drives one policy that is the sequence of the groups' policies.
+
+The file reads in order: the config checks and builders (:func:`validate_config`,
+:func:`build_agents`, ...), one optimisation step (:func:`update`) and all of a batch's
+(:func:`learn`), then :func:`train`, whose stages are :class:`SelfPlayTraining`'s methods:
+set-up (``__init__``), collection -> replay (:func:`extend_buffers`), :func:`learn`,
+per-episode records (:meth:`~SelfPlayTraining.log_episodes`), evaluation
+(:meth:`~SelfPlayTraining.evaluate`), the next batch's set-up
+(:meth:`~SelfPlayTraining.next_batch`) and checkpoints (:meth:`~SelfPlayTraining.checkpoint`).
 """
 
 from __future__ import annotations
@@ -258,70 +266,36 @@ def batch_stats(batch, agents: dict[str, GroupAgent]) -> dict[str, float]:
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Train both groups by self-play as configured; return the last episode's metrics."""
-    validate_config(cfg)
-    run_dir = Path(run_dir)
-    resume_state = None
-    if cfg.train.resume:
-        run_dir = Path(cfg.train.resume)
-        resume_state, used = read_last_checkpoint(run_dir / CHECKPOINT_DIR)
-        if used.name != "last.pt":  # an unreadable last.pt must not become last.prev.pt
-            (run_dir / CHECKPOINT_DIR / "last.pt").unlink(missing_ok=True)
-        saved = resume_state["config"]
-        for key in ("env", "algo"):
-            if saved[key] != OmegaConf.to_container(cfg[key], resolve=True):
-                raise ValueError(
-                    f"train.resume={run_dir}: its {key} config differs from this run's; "
-                    f"resume with the same {key} options"
-                )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_dir = run_dir / CHECKPOINT_DIR
-    device = torch.device(cfg.device)
-    config_dict = OmegaConf.to_container(cfg, resolve=True)
-    t = cfg.train
-    if t.threads:
-        torch.set_num_threads(int(t.threads))
+    return SelfPlayTraining(cfg, run_dir).run()
 
-    # --- env, agents, one policy acting for every group
-    seed_everything(int(cfg.seed))
-    base_env = make_env(**env_options(cfg))
-    agents = build_agents(base_env, cfg, device)
-    if use_shared_network(cfg):
-        agents = share_network(agents, base_env)
-    primers = [p for a in agents.values() for p in a.primers]
-    # clones: the env expands its primers' specs to its batch, the agents keep pristine ones
-    env = TransformedEnv(base_env, Compose(*[p.clone() for p in primers])) if primers else base_env
-    acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
-    policy = TensorDictSequential(*acting.values())
-    pool = None
-    if int(t.opponent_pool) > 0:
-        pool = OpponentPool(
-            acting, int(t.opponent_pool), float(t.pool_probability), random.Random(cfg.seed)
-        )
 
-    counters: dict[str, Any] = {"episodes": 0, "env_steps": 0, "updates": 0}
-    counters.update(best_score=-math.inf, best_episode=0)
-    if resume_state is not None:
-        load_agents(resume_state, agents)
-        counters.update(resume_state["counters"])
-        if pool is not None and "pool" in resume_state:
-            pool.load_state_dict(resume_state["pool"])
-
-    def checkpoint(name: str) -> None:
-        """Save ``name``; ``last.pt`` also gets the run state (call at a batch boundary)."""
-        extra: dict[str, Any] = {"pool": pool.state_dict()} if pool is not None else {}
-        if name == "last.pt":
-            loop = {"loss_log": loss_log, "eval_log": eval_log, "last": last}
-            loop["wall_time"] = time.time() - start
-            extra["run"] = capture_run_state(
-                collector, base_env, buffers, tracker, pool, acting, loop, t.checkpoint_buffer
+def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
+    """The run directory and, with ``train.resume``, the checkpoint state to continue from
+    (``last.pt``, or ``last.prev.pt`` when ``last.pt`` cannot be read). The resumed run must
+    have this run's env and algo options."""
+    if not cfg.train.resume:
+        return run_dir, None
+    run_dir = Path(cfg.train.resume)
+    state, used = read_last_checkpoint(run_dir / CHECKPOINT_DIR)
+    if used.name != "last.pt":  # an unreadable last.pt must not become last.prev.pt
+        (run_dir / CHECKPOINT_DIR / "last.pt").unlink(missing_ok=True)
+    saved = state["config"]
+    for key in ("env", "algo"):
+        if saved[key] != OmegaConf.to_container(cfg[key], resolve=True):
+            raise ValueError(
+                f"train.resume={run_dir}: its {key} config differs from this run's; "
+                f"resume with the same {key} options"
             )
-        save_checkpoint(
-            ckpt_dir / name, agents, counters, config_dict, extra, keep_previous=name == "last.pt"
-        )
+    return run_dir, state
 
-    # --- one replay buffer per off-policy group: an entry is one world step of that group,
-    # only the keys its loss reads (so a group can sit out batches it played as a snapshot)
-    buffers = {
+
+def make_buffers(
+    agents: dict[str, GroupAgent], t: DictConfig, device: torch.device
+) -> dict[str, TensorDictReplayBuffer]:
+    """One replay buffer per off-policy group that owns its network (``t``: the train
+    options). An entry is one world step of one group, only the keys its loss reads (so a
+    group can sit out batches it played as a snapshot)."""
+    return {
         g: TensorDictReplayBuffer(
             storage=LazyTensorStorage(int(t.buffer_size), device=device),
             batch_size=int(t.batch_size),
@@ -329,143 +303,288 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         for g, a in agents.items()
         if not a.on_policy and a.shared_with is None
     }
-    num_envs = base_env.num_envs
-    collector = Collector(
-        env,
-        policy,
-        frames_per_batch=int(t.steps_per_batch) * num_envs,
-        total_frames=-1,
-        env_device="cpu",
-        policy_device=device,
-        storing_device=device,
-        auto_register_policy_transforms=False,
-    )
-    if resume_state is not None:
-        trim_logs(run_dir, int(counters["episodes"]))  # each episode is logged once
-    logger = make_logger(cfg, run_dir)
-    history = EpisodeLog(run_dir / "episodes.jsonl")
-    tracker = EpisodeTracker.from_env(base_env)
-    total, explore = int(t.episodes), max(1, int(t.exploration_episodes))
-    eval_every, every = int(t.eval_every), int(t.checkpoint_every)
-    last: dict[str, Any] = {}
-    loss_log: dict[str, float] = {}
-    eval_log: dict[str, float] = {}
-    start = time.time()
-    if resume_state is not None and "run" in resume_state:
-        loop = restore_run_state(
-            resume_state["run"], collector, base_env, buffers, tracker, pool, acting
+
+
+def extend_buffers(
+    buffers: dict[str, TensorDictReplayBuffer],
+    agents: dict[str, GroupAgent],
+    batch,
+    learners: list[str],
+    n_step: int,
+    gamma: float,
+) -> None:
+    """Collection -> replay: add the ``learners``' side of a collected ``batch`` (as n-step
+    transitions for ``n_step > 1``) to the buffer of the network each one plays; a group
+    playing another's shared network is shown from the owner's side (:func:`swap_groups`)."""
+    replay = batch
+    if n_step > 1 and buffers:
+        replay = n_step_transitions(batch, list(agents), n_step, gamma)
+    for g in learners:
+        owner = agents[g].shared_with or g
+        if owner in buffers:
+            steps = replay if owner == g else swap_groups(replay, owner, g)
+            keys = agents[owner].loss.in_keys
+            buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
+
+
+class SelfPlayTraining:
+    """One self-play run, as stages; :func:`train` is ``SelfPlayTraining(cfg, run_dir).run()``.
+
+    ``__init__`` sets the run up (env, agents, opponent pool, buffers, collector, logs, and the
+    resumed state with ``train.resume``). :meth:`run` then, for every collected batch: puts the
+    learners' transitions in the replay buffers (:func:`extend_buffers`), learns
+    (:func:`learn`), logs each finished episode (:meth:`log_episodes`, which evaluates
+    (:meth:`evaluate`) and keeps snapshots when due), prepares the next batch
+    (:meth:`next_batch`: pool snapshot and opponent, exploration and learning-rate schedules)
+    and writes ``last.pt`` when due (:meth:`checkpoint`); :meth:`finish` writes ``final.pt``
+    and ``best.pt``.
+
+    Args:
+        cfg: the composed training config (``conf/config.yaml``).
+        run_dir: where the run writes (ignored with ``train.resume``: the resumed run's).
+    """
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path) -> None:
+        validate_config(cfg)
+        self.cfg = cfg
+        t = cfg.train
+        self.run_dir, resume_state = read_resume(cfg, Path(run_dir))
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.ckpt_dir = self.run_dir / CHECKPOINT_DIR
+        self.config_dict = OmegaConf.to_container(cfg, resolve=True)
+        device = torch.device(cfg.device)
+        if t.threads:
+            torch.set_num_threads(int(t.threads))
+
+        # env, agents, one policy acting for every group
+        seed_everything(int(cfg.seed))
+        self.base_env = make_env(**env_options(cfg))
+        agents = build_agents(self.base_env, cfg, device)
+        if use_shared_network(cfg):
+            agents = share_network(agents, self.base_env)
+        self.agents = agents
+        primers = [p for a in agents.values() for p in a.primers]
+        # clones: the env expands its primers' specs to its batch, the agents keep pristine ones
+        env = self.base_env
+        if primers:
+            env = TransformedEnv(env, Compose(*[p.clone() for p in primers]))
+        self.acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
+        self.pool = None
+        if int(t.opponent_pool) > 0:
+            rng = random.Random(cfg.seed)
+            self.pool = OpponentPool(
+                self.acting, int(t.opponent_pool), float(t.pool_probability), rng
+            )
+
+        self.counters: dict[str, Any] = {"episodes": 0, "env_steps": 0, "updates": 0}
+        self.counters.update(best_score=-math.inf, best_episode=0)
+        if resume_state is not None:
+            load_agents(resume_state, agents)
+            self.counters.update(resume_state["counters"])
+            if self.pool is not None and "pool" in resume_state:
+                self.pool.load_state_dict(resume_state["pool"])
+
+        self.buffers = make_buffers(agents, t, device)
+        self.collector = Collector(
+            env,
+            TensorDictSequential(*self.acting.values()),
+            frames_per_batch=int(t.steps_per_batch) * self.base_env.num_envs,
+            total_frames=-1,
+            env_device="cpu",
+            policy_device=device,
+            storing_device=device,
+            auto_register_policy_transforms=False,
         )
-        loss_log, eval_log, last = loop["loss_log"], loop["eval_log"], loop["last"]
-        start -= loop["wall_time"]
-    elif resume_state is not None:  # an older checkpoint without run state: not exact
-        base_env.set_seed(int(cfg.seed) + 1000 * int(counters["episodes"]))
-        collector.reset()
-    if resume_state is not None:
-        restore_rng(resume_state)  # last: building the collector and logger drew from them
-    bar = tqdm(total=total, initial=counters["episodes"], desc="episodes", dynamic_ncols=True)
-    for a in agents.values():
-        a.set_progress(counters["episodes"] / explore)
-    set_learning_rate(agents, cfg.algo, counters["episodes"] / total)
-    stop = StopSignals().install()  # SIGTERM / SIGINT: checkpoint at the batch end, then stop
-    try:
-        for batch in collector:
-            if counters["episodes"] >= total:
-                break
-            counters["env_steps"] += batch.numel()
-            snapshot_group = pool.opponent if pool is not None else None
-            learners = [g for g in agents if g != snapshot_group]
-            replay = batch
-            if int(t.n_step) > 1 and buffers:
-                replay = n_step_transitions(
-                    batch, list(agents), int(t.n_step), float(cfg.algo.gamma)
-                )
-            for g in learners:
-                owner = agents[g].shared_with or g
-                if owner in buffers:
-                    steps = replay if owner == g else swap_groups(replay, owner, g)
-                    keys = agents[owner].loss.in_keys
-                    buffers[owner].extend(steps.reshape(-1).select(*keys, strict=False))
-            loss_log = learn(agents, batch, buffers, cfg, counters, learners) or loss_log
-            stats = batch_stats(batch, agents)
-            due_eval = due_pool = due_checkpoint = False
-            for rec in tracker.update(batch):
-                counters["episodes"] += 1
-                ep = counters["episodes"]
-                rec.update(stats)
-                rec.update(loss_log)
-                rec.update(
-                    episode=ep,
-                    env_steps=counters["env_steps"],
-                    updates=counters["updates"],
-                    temperature=next(iter(agents.values())).selector.temperature,
-                    epsilon=next(iter(agents.values())).selector.epsilon,
-                    snapshot_opponent=snapshot_group or "",
-                    wall_time=time.time() - start,
-                )
-                due_eval |= bool(eval_every) and ep % eval_every == 0
-                due_pool |= pool is not None and ep % int(t.pool_every) == 0
-                if due_eval:
-                    eval_log = evaluate_against_fixed(
-                        agents,
-                        config_dict,
-                        run_dir,
-                        list(t.eval_opponents),
-                        int(t.eval_rounds),
-                        int(t.eval_num_envs),
-                        int(cfg.seed) + 7919,
-                    )
-                    rec.update(eval_log)
-                    if eval_log["eval/score"] > counters["best_score"]:
-                        counters.update(best_score=eval_log["eval/score"], best_episode=ep)
-                        checkpoint("best.pt")
-                    due_eval = False
-                last = rec
-                history.write(rec)
-                if logger is not None:
-                    for k, v in rec.items():
-                        if isinstance(v, int | float):
-                            logger.log_scalar(k, v, step=ep)
-                bar.update(1)
-                bar.set_postfix(_postfix(rec, base_env.group_names, eval_log), refresh=False)
-                due_checkpoint |= bool(every) and ep % every == 0
-                if int(t.snapshot_every) and ep % int(t.snapshot_every) == 0:
-                    checkpoint(snapshot_name(ep))  # small: networks only, for curves
-                if ep >= total:
+        if resume_state is not None:
+            trim_logs(self.run_dir, int(self.counters["episodes"]))  # each episode is logged once
+        self.logger = make_logger(cfg, self.run_dir)
+        self.history = EpisodeLog(self.run_dir / "episodes.jsonl")
+        self.tracker = EpisodeTracker.from_env(self.base_env)
+        self.last: dict[str, Any] = {}  # the last logged episode's record
+        self.loss_log: dict[str, float] = {}  # the last batch's mean loss terms
+        self.eval_log: dict[str, float] = {}  # the last evaluation's results
+        self.start = time.time()
+        if resume_state is not None:
+            self._restore(resume_state)
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        """The resumed run's loop state (worlds, buffers, collector, ...) and RNG states."""
+        if "run" in state:
+            loop = restore_run_state(
+                state["run"],
+                self.collector,
+                self.base_env,
+                self.buffers,
+                self.tracker,
+                self.pool,
+                self.acting,
+            )
+            self.loss_log, self.eval_log, self.last = (
+                loop["loss_log"],
+                loop["eval_log"],
+                loop["last"],
+            )
+            self.start -= loop["wall_time"]
+        else:  # an older checkpoint without run state: not exact
+            self.base_env.set_seed(int(self.cfg.seed) + 1000 * int(self.counters["episodes"]))
+            self.collector.reset()
+        restore_rng(state)  # last: building the collector and logger drew from them
+
+    def run(self) -> dict[str, Any]:
+        """Collect, learn, log and checkpoint until ``train.episodes``; return the last
+        episode's record. SIGTERM / SIGINT save ``last.pt`` at the batch's end and raise
+        :class:`TrainingInterrupted`."""
+        t, counters = self.cfg.train, self.counters
+        total = int(t.episodes)
+        bar = tqdm(total=total, initial=counters["episodes"], desc="episodes", dynamic_ncols=True)
+        self.set_progress()
+        stop = StopSignals().install()  # SIGTERM / SIGINT: checkpoint at the batch end, then stop
+        try:
+            for batch in self.collector:
+                if counters["episodes"] >= total:
                     break
-            if due_pool:
-                pool.snapshot()
-            if pool is not None:
-                pool.next_batch()
-            for a in agents.values():
-                a.set_progress(counters["episodes"] / explore)
-            set_learning_rate(agents, cfg.algo, counters["episodes"] / total)
-            done = counters["episodes"] >= total
-            if due_checkpoint or done or stop.signum is not None:
-                checkpoint("last.pt")  # a batch boundary: the resumed run continues from here
-            if stop.signum is not None:
-                raise TrainingInterrupted(
-                    f"stopped by {stop.name} after episode {counters['episodes']}: checkpoint "
-                    f"saved to {ckpt_dir / 'last.pt'}; continue with train.resume={run_dir}",
-                    stop.signum,
-                )
-            if done:
+                counters["env_steps"] += batch.numel()
+                opponent = self.pool.opponent if self.pool is not None else None
+                learners = [g for g in self.agents if g != opponent]  # a snapshot does not learn
+                n_step, gamma = int(t.n_step), float(self.cfg.algo.gamma)
+                extend_buffers(self.buffers, self.agents, batch, learners, n_step, gamma)
+                losses = learn(self.agents, batch, self.buffers, self.cfg, counters, learners)
+                self.loss_log = losses or self.loss_log
+                pool_due, checkpoint_due = self.log_episodes(batch, opponent, bar)
+                self.next_batch(pool_due)
+                done = counters["episodes"] >= total
+                if checkpoint_due or done or stop.signum is not None:
+                    self.checkpoint("last.pt")  # a batch boundary: a resumed run continues here
+                if stop.signum is not None:
+                    raise TrainingInterrupted(
+                        f"stopped by {stop.name} after episode {counters['episodes']}: "
+                        f"checkpoint saved to {self.ckpt_dir / 'last.pt'}; continue with "
+                        f"train.resume={self.run_dir}",
+                        stop.signum,
+                    )
+                if done:
+                    break
+        finally:
+            stop.restore()
+            bar.close()
+            self.history.close()
+            self.collector.shutdown()
+        self.finish()
+        return self.last
+
+    def log_episodes(self, batch, opponent: str | None, bar: tqdm) -> tuple[bool, bool]:
+        """Write a record for each episode that ended in ``batch`` (its metrics, the batch's
+        losses and policy statistics, counters; ``opponent``: the group a snapshot played),
+        evaluating and keeping a policy snapshot at the episodes where they are due. Returns
+        whether an opponent-pool snapshot and a ``last.pt`` checkpoint are due."""
+        t, counters = self.cfg.train, self.counters
+        eval_every, every, total = int(t.eval_every), int(t.checkpoint_every), int(t.episodes)
+        selector = next(iter(self.agents.values())).selector
+        stats = batch_stats(batch, self.agents)
+        pool_due = checkpoint_due = False
+        for rec in self.tracker.update(batch):
+            counters["episodes"] += 1
+            ep = counters["episodes"]
+            rec.update(stats)
+            rec.update(self.loss_log)
+            rec.update(
+                episode=ep,
+                env_steps=counters["env_steps"],
+                updates=counters["updates"],
+                temperature=selector.temperature,
+                epsilon=selector.epsilon,
+                snapshot_opponent=opponent or "",
+                wall_time=time.time() - self.start,
+            )
+            if eval_every and ep % eval_every == 0:
+                rec.update(self.evaluate(ep))
+            pool_due |= self.pool is not None and ep % int(t.pool_every) == 0
+            self.last = rec
+            self.history.write(rec)
+            if self.logger is not None:
+                for k, v in rec.items():
+                    if isinstance(v, int | float):
+                        self.logger.log_scalar(k, v, step=ep)
+            bar.update(1)
+            bar.set_postfix(_postfix(rec, self.base_env.group_names, self.eval_log), refresh=False)
+            checkpoint_due |= bool(every) and ep % every == 0
+            if int(t.snapshot_every) and ep % int(t.snapshot_every) == 0:
+                self.checkpoint(snapshot_name(ep))  # small: networks only, for curves
+            if ep >= total:
                 break
-    finally:
-        stop.restore()
-        bar.close()
-        history.close()
-        collector.shutdown()
-    checkpoint("final.pt")
-    previous_path(ckpt_dir / "last.pt").unlink(missing_ok=True)  # the run ended: halve the disk
-    if not (ckpt_dir / "best.pt").exists():
-        checkpoint("best.pt")  # no evaluation ran: the final networks are the best we know
-    if (
-        logger is not None
-        and hasattr(logger, "experiment")
-        and hasattr(logger.experiment, "finish")
-    ):
-        logger.experiment.finish()
-    return last
+        return pool_due, checkpoint_due
+
+    def evaluate(self, episode: int) -> dict[str, float]:
+        """Greedy rounds against the fixed opponents (``train.eval_*``); the best score so far
+        saves ``best.pt``. Returns the ``eval/...`` entries for the episode's record."""
+        t = self.cfg.train
+        self.eval_log = evaluate_against_fixed(
+            self.agents,
+            self.config_dict,
+            self.run_dir,
+            list(t.eval_opponents),
+            int(t.eval_rounds),
+            int(t.eval_num_envs),
+            int(self.cfg.seed) + 7919,
+        )
+        if self.eval_log["eval/score"] > self.counters["best_score"]:
+            self.counters.update(best_score=self.eval_log["eval/score"], best_episode=episode)
+            self.checkpoint("best.pt")
+        return self.eval_log
+
+    def next_batch(self, pool_snapshot: bool) -> None:
+        """Set the next batch up: snapshot the policies into the opponent pool (when due) and
+        pick its opponent, then follow the exploration and learning-rate schedules."""
+        if pool_snapshot:
+            self.pool.snapshot()
+        if self.pool is not None:
+            self.pool.next_batch()
+        self.set_progress()
+
+    def set_progress(self) -> None:
+        """Anneal exploration over ``train.exploration_episodes`` and the learning rate over
+        ``train.episodes`` to the episodes done."""
+        t, episodes = self.cfg.train, self.counters["episodes"]
+        for a in self.agents.values():
+            a.set_progress(episodes / max(1, int(t.exploration_episodes)))
+        set_learning_rate(self.agents, self.cfg.algo, episodes / int(t.episodes))
+
+    def checkpoint(self, name: str) -> None:
+        """Save ``name``; ``last.pt`` also gets the run state (call at a batch boundary)."""
+        pool = self.pool
+        extra: dict[str, Any] = {"pool": pool.state_dict()} if pool is not None else {}
+        if name == "last.pt":
+            loop = {"loss_log": self.loss_log, "eval_log": self.eval_log, "last": self.last}
+            loop["wall_time"] = time.time() - self.start
+            extra["run"] = capture_run_state(
+                self.collector,
+                self.base_env,
+                self.buffers,
+                self.tracker,
+                pool,
+                self.acting,
+                loop,
+                self.cfg.train.checkpoint_buffer,
+            )
+        save_checkpoint(
+            self.ckpt_dir / name,
+            self.agents,
+            self.counters,
+            self.config_dict,
+            extra,
+            keep_previous=name == "last.pt",
+        )
+
+    def finish(self) -> None:
+        """The run ended: ``final.pt``, ``best.pt`` when no evaluation wrote one, and drop
+        ``last.prev.pt`` (half the disk)."""
+        self.checkpoint("final.pt")
+        previous_path(self.ckpt_dir / "last.pt").unlink(missing_ok=True)
+        if not (self.ckpt_dir / "best.pt").exists():
+            self.checkpoint("best.pt")  # no evaluation ran: the final networks are the best we know
+        experiment = getattr(self.logger, "experiment", None)  # wandb: close the run
+        if hasattr(experiment, "finish"):
+            experiment.finish()
 
 
 def _postfix(
