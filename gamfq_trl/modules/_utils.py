@@ -135,14 +135,3 @@ def gather_neighbors(
     if pairs is not None:
         return flat.index_select(0, flat_index.index_select(0, pairs))
     return flat.index_select(0, flat_index).reshape(*index.shape, dim)
-
-
-def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> torch.nn.Sequential:
-    """A ReLU MLP with ``layers`` linear layers (``layers >= 1``)."""
-    mods: list[torch.nn.Module] = []
-    dim = in_dim
-    for _ in range(layers - 1):
-        mods += [torch.nn.Linear(dim, hidden), torch.nn.ReLU()]
-        dim = hidden
-    mods.append(torch.nn.Linear(dim, out_dim))
-    return torch.nn.Sequential(*mods)

@@ -6,17 +6,26 @@ import torch
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
-
-from gamfq_trl.modules._utils import mlp
+from torchrl.modules import MLP
 
 
 class _QNet(nn.Module):
+    """torchrl's ``MLP`` over the concatenated inputs (same layers, initial weights and
+    outputs as the hand-written MLP it replaced: measured). The wrapper only keeps the
+    parameter keys checkpoints hold (``q_head.module.net.0.weight``)."""
+
     def __init__(self, in_dim: int, hidden: int, n_actions: int, layers: int):
         super().__init__()
-        self.net = mlp(in_dim, hidden, n_actions, layers)
+        self.net = MLP(
+            in_features=in_dim,
+            out_features=n_actions,
+            depth=layers - 1,
+            num_cells=hidden,
+            activation_class=nn.ReLU,
+        )
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat(inputs, dim=-1))
+        return self.net(*inputs)  # MLP concatenates several inputs on the last dim
 
 
 class QHead(TensorDictModule):
