@@ -75,22 +75,25 @@ def gamfq_network(
     group: str, n_agents: int, view_shape: tuple[int, int, int], n_actions: int, hidden: int
 ) -> TensorDictSequential:
     """Encoder (previous action + conv over the view grid) -> LSTM -> message -> GAT ->
-    hard attention -> gated mean action of the kept teammates -> Q head."""
+    hard attention -> gated mean action of the kept teammates -> Q head. Named modules: the
+    loss's parameter keys then read ``q_network_params.module.gat.module.att_self``."""
     return TensorDictSequential(
-        ObservationEncoder(
-            n_actions,
-            hidden,
-            group=group,
-            view_shape=view_shape,
-            view_encoder="conv",
-            in_keys=[(group, "prev_action"), (group, "view")],
-        ),
-        MultiAgentLSTM(hidden, hidden, group=group, n_agents=n_agents),
-        MessageEncoder(hidden, hidden, group=group),
-        GATScheduler(hidden, hidden, heads=2, group=group),
-        HardAttention(hidden, hidden, group=group),
-        MeanActionAggregator(group=group, gate_key=(group, "gate")),
-        QHead(hidden, n_actions, hidden, group=group),
+        {
+            "encoder": ObservationEncoder(
+                n_actions,
+                hidden,
+                group=group,
+                view_shape=view_shape,
+                view_encoder="conv",
+                in_keys=[(group, "prev_action"), (group, "view")],
+            ),
+            "lstm": MultiAgentLSTM(hidden, hidden, group=group, n_agents=n_agents),
+            "message": MessageEncoder(hidden, hidden, group=group),
+            "gat": GATScheduler(hidden, hidden, heads=2, group=group),
+            "hard_attention": HardAttention(hidden, hidden, group=group),
+            "mean_action": MeanActionAggregator(group=group, gate_key=(group, "gate")),
+            "q_head": QHead(hidden, n_actions, hidden, group=group),
+        }
     )
 
 
