@@ -77,7 +77,7 @@ class TrainConfig:
     shared_network: bool | None = None
     n_step: int = 1
     team_reward: float = 0.0
-    eval_weights: str = "online"
+    eval_weights: str = "target"
     snapshot_every: int = 0
 
 
