@@ -44,6 +44,14 @@ def test_wilson_known_values() -> None:
         wilson_interval(3, 2)
 
 
+@pytest.mark.parametrize("n", range(1, 41))
+def test_wilson_interval_holds_the_rate_at_both_ends(n: int) -> None:
+    # floating point once gave (0.61, 0.9999999999999999) for 6 of 6
+    for k in (0, n):
+        low, high = wilson_interval(k, n)
+        assert low <= k / n <= high
+
+
 def test_win_rate_and_summary() -> None:
     assert win_rate(3, 4) == 0.75
     assert math.isnan(win_rate(0, 0))
