@@ -37,6 +37,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--n-boot", type=int, default=200, help="bootstrap replicates")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--weights",
+        choices=("online", "target"),
+        default=None,
+        help="network weights trained runs play with (default: each run's train.eval_weights)",
+    )
     return p.parse_args(argv)
 
 
@@ -60,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"need at least 2 entries, got {len(entries)}")
         if args.rounds < 1:
             raise ValueError(f"--rounds {args.rounds} must be >= 1")
-        sides = [load_run(e, args.which) for e in entries]
+        sides = [load_run(e, args.which, args.weights) for e in entries]
         check_same_task(*sides, task=args.task)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)

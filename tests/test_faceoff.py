@@ -11,7 +11,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from gamfq_trl.evaluation.faceoff import faceoff, load_faceoff_json
+from gamfq_trl.evaluation.faceoff import FaceoffResult, faceoff, load_faceoff_json
 from gamfq_trl.evaluation.runs import RunError, load_run
 from gamfq_trl.evaluation.tournament import round_robin
 
@@ -248,7 +248,6 @@ def test_world_mismatch_is_reported() -> None:
 
 
 def test_distinct_games_counts_replayed_rounds() -> None:
-    from gamfq_trl.evaluation.faceoff import FaceoffResult
 
     def rec(half: int, length: int, result: str) -> dict:
         return {
@@ -267,3 +266,71 @@ def test_distinct_games_counts_replayed_rounds() -> None:
     assert "side 1 wins 4/4 as group A, 0/1 as group B; distinct games 2 and 1" in (
         res.format_summary()
     )
+
+
+def _match(run1: str, run2: str, algo1: str, algo2: str, wins: int, rounds: int = 20):
+    res = FaceoffResult(run1, run2, algo1, algo2, None, None, "battle", None, rounds, 0, 1, "x")
+    res.records = [
+        {
+            "half": 1 + (i >= rounds // 2),
+            "side1_result": "win" if i < wins else "loss",
+            "round": i,
+            "side1_group": "red",
+            "length": 10,
+            "outcome": "a",
+            "reward_a": 1.0,
+            "reward_b": 1.0,
+            "survivors_a": 1,
+            "survivors_b": 1,
+            "side1_reward": 1.0,
+            "side2_reward": 1.0,
+            "side1_survivors": 1,
+            "side2_survivors": 1,
+        }  # fmt: skip
+        for i in range(rounds)
+    ]
+    return res
+
+
+def _tournament(win_of: dict[str, int]) -> list[FaceoffResult]:
+    """Runs g0..g2 (algo gamfq) each against b0..b2 (algo mfq), g_i winning win_of[g_i]/20."""
+    return [
+        _match(f"g{i}", f"b{j}", "gamfq", "mfq", win_of[f"g{i}"])
+        for i in range(3)
+        for j in range(3)
+    ]
+
+
+def test_seed_bootstrap_widens_when_seeds_disagree() -> None:
+    from gamfq_trl.evaluation.tournament import rating_tables, seed_bootstrap_ratings
+
+    alike = _tournament({"g0": 14, "g1": 14, "g2": 14})
+    split = _tournament({"g0": 20, "g1": 11, "g2": 11})  # one lucky seed, the same mean (14)
+    widths = {}
+    for name, matches in (("alike", alike), ("split", split)):
+        tables = rating_tables(matches, n_boot=100)
+        rows = {r["name"]: r for r in tables["algo_seeds"]}
+        pooled = {r["name"]: r for r in tables["algo"]}
+        assert rows["gamfq"]["seeds"] == 3 and rows["mfq"]["seeds"] == 3
+        for algo in ("gamfq", "mfq"):  # the point estimate is the pooled fit's
+            assert rows[algo]["rating"] == pytest.approx(pooled[algo]["rating"], abs=1e-6)
+        assert rows["gamfq"]["low"] <= rows["gamfq"]["rating"] <= rows["gamfq"]["high"]
+        widths[name] = rows["gamfq"]["high"] - rows["gamfq"]["low"]
+    assert widths["alike"] == pytest.approx(0.0, abs=1e-6)  # every seed the same: no spread
+    assert widths["split"] > 50.0  # which seeds are drawn moves the rating
+    one_seed = seed_bootstrap_ratings([_match("g0", "b0", "gamfq", "mfq", 15)], n_boot=20)
+    assert all(r["low"] == pytest.approx(r["rating"]) == pytest.approx(r["high"]) for r in one_seed)
+    assert "interval over training seeds" in _tournament_md(split)
+
+
+def _tournament_md(matches: list[FaceoffResult]) -> str:
+    from gamfq_trl.evaluation.tournament import Tournament, rating_tables
+
+    return Tournament(
+        task="battle",
+        rule=None,
+        entries=sorted({m.side1 for m in matches} | {m.side2 for m in matches}),
+        algos={},
+        matches=matches,
+        ratings=rating_tables(matches, n_boot=20),
+    ).to_markdown()

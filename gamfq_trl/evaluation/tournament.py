@@ -13,21 +13,31 @@ Two kinds of numbers come out:
 * **Bradley-Terry Elo ratings** (:func:`~gamfq_trl.evaluation.stats.bootstrap_ratings`) from
   the round outcomes, with bootstrap 95% intervals, per run and per algorithm (seeds
   pooled; rounds between two runs of the same algorithm are left out of the latter).
+* **Per algorithm, intervals over training seeds** (:func:`seed_bootstrap_ratings`): each
+  replicate redraws every algorithm's runs with replacement, so the interval says how far
+  the rating would move with other seeds, not only with other rounds.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
 from .runs import LoadedRun, check_same_task, load_run
-from .stats import PredatorPreyRule, bootstrap_ratings, paper_elo_match
+from .stats import (
+    PredatorPreyRule,
+    bootstrap_ratings,
+    bradley_terry,
+    paper_elo_match,
+)
 
 __all__ = [
     "Tournament",
@@ -35,6 +45,7 @@ __all__ = [
     "paper_elo_rows",
     "rating_tables",
     "round_robin",
+    "seed_bootstrap_ratings",
 ]
 
 ALGO_NAMES = {
@@ -125,13 +136,77 @@ def _results(matches: list[FaceoffResult], by: str) -> tuple[list[str], list[tup
     return names, results
 
 
+def seed_bootstrap_ratings(
+    matches: list[FaceoffResult], n_boot: int = 200, seed: int = 0, level: float = 0.95
+) -> list[dict[str, Any]]:
+    """Bradley-Terry Elo per algorithm with bootstrap intervals over training seeds.
+
+    The point estimate is the per-algorithm fit of :func:`rating_tables` (every run once).
+    Each of the ``n_boot`` replicates draws, for every algorithm, as many of its runs as it
+    has, with replacement, and refits on the rounds between the drawn runs (a pair whose runs
+    were drawn ``k1`` and ``k2`` times counts ``k1 * k2`` times; rounds between runs of the
+    same algorithm are left out, as in the pooled table). A fixed opponent is one "seed".
+    With one run per algorithm the interval collapses to the point: more seeds are needed
+    before it says anything.
+
+    Returns rows ``name``, ``rating``, ``low``, ``high``, ``seeds`` (runs of the algorithm),
+    best first; ``[]`` with fewer than two algorithms.
+    """
+    runs_of: dict[str, list[str]] = {}
+    for m in matches:
+        for run, algo in ((m.side1, m.algo1), (m.side2, m.algo2)):
+            runs = runs_of.setdefault(algo, [])
+            if run not in runs:
+                runs.append(run)
+    algos = list(runs_of)
+    if len(algos) < 2:
+        return []
+    per_match = [
+        (m.side1, m.side2, [(m.algo1, m.algo2, o) for o in m.outcomes()])
+        for m in matches
+        if m.algo1 != m.algo2
+    ]
+
+    def fit(drawn: Counter) -> dict[str, float]:
+        results: list[tuple[str, str, str]] = []
+        for r1, r2, rounds in per_match:
+            results += rounds * (drawn[r1] * drawn[r2])
+        return bradley_terry(algos, results)
+
+    point = fit(Counter(r for runs in runs_of.values() for r in runs))
+    rng = np.random.default_rng(seed)
+    samples = np.empty((n_boot, len(algos)))
+    for b in range(n_boot):
+        drawn: Counter = Counter()
+        for runs in runs_of.values():
+            drawn.update(runs[i] for i in rng.integers(0, len(runs), size=len(runs)))
+        r = fit(drawn)
+        samples[b] = [r[a] for a in algos]
+    lows = np.percentile(samples, 100.0 * (1.0 - level) / 2.0, axis=0)
+    highs = np.percentile(samples, 100.0 * (1.0 + level) / 2.0, axis=0)
+    rows = [
+        {
+            "name": a,
+            "rating": point[a],
+            "low": float(lows[i]),
+            "high": float(highs[i]),
+            "seeds": len(runs_of[a]),
+        }
+        for i, a in enumerate(algos)
+    ]
+    return sorted(rows, key=lambda r: -r["rating"])
+
+
 def rating_tables(
     matches: list[FaceoffResult], n_boot: int = 200, seed: int = 0
 ) -> dict[str, list[dict[str, Any]]]:
-    """Bradley-Terry Elo with bootstrap 95% intervals, ``{"run": [...], "algo": [...]}``.
+    """Bradley-Terry Elo with bootstrap 95% intervals, ``{"run": [...], "algo": [...],
+    "algo_seeds": [...]}`` (the last: intervals over training seeds,
+    :func:`seed_bootstrap_ratings`).
 
-    Rows hold ``name``, ``rating``, ``low``, ``high``, ``rounds`` (rounds played), sorted
-    by rating (best first). Ratings are centred on a mean of 1000 within each table.
+    Rows hold ``name``, ``rating``, ``low``, ``high``, ``rounds`` (rounds played; ``seeds``
+    in ``algo_seeds``), sorted by rating (best first). Ratings are centred on a mean of 1000
+    within each table.
     """
     out: dict[str, list[dict[str, Any]]] = {}
     for by in ("run", "algo"):
@@ -146,6 +221,7 @@ def rating_tables(
             for n, r in ratings.items()
         ]
         out[by] = sorted(rows, key=lambda r: -r["rating"])
+    out["algo_seeds"] = seed_bootstrap_ratings(matches, n_boot=n_boot, seed=seed)
     return out
 
 
@@ -223,6 +299,22 @@ class Tournament:
                 lines.append(
                     f"| {i} | {name} | {r['rating']:.0f} | {r['low']:.0f} .. {r['high']:.0f} "
                     f"| {r['rounds']} |"
+                )
+        if self.ratings.get("algo_seeds"):
+            lines += [
+                "",
+                "### Bradley-Terry Elo per algorithm, bootstrap 95% interval over training seeds",
+                "",
+                "Each replicate redraws every algorithm's runs with replacement; with one run "
+                "the interval is a point.",
+                "",
+                "| rank | name | Elo | 95% interval over seeds | seeds |",
+                "|---:|---|---:|---|---:|",
+            ]
+            for i, r in enumerate(self.ratings["algo_seeds"], 1):
+                lines.append(
+                    f"| {i} | {display(r['name'])} | {r['rating']:.0f} | {r['low']:.0f} .. "
+                    f"{r['high']:.0f} | {r['seeds']} |"
                 )
         wm = self.win_matrix()
         idx = {e: i + 1 for i, e in enumerate(self.entries)}
