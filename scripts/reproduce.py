@@ -1,0 +1,627 @@
+"""The reproduction study of issue 12, one command per experiment (docs/reproduction.md).
+
+    python scripts/reproduce.py train --task battle --seeds 0 1 2 --chunk 1/3 --jobs 2
+    python scripts/reproduce.py radius --task battle --seeds 0 1 --chunk 1/2
+    python scripts/reproduce.py evaluate --task battle --rounds 200
+    python scripts/reproduce.py evaluate --study radius --task battle --rounds 200
+
+``train`` trains every (algorithm, seed) of a task at the default schedule, ``radius`` every
+(algorithm, R, seed) of the radius ablation. Runs live in ``<root>/<study>/<task>/<variant>/
+s<seed>`` (default root ``runs/reproduction``; variant ``gamfq`` or ``gamfq_r4``): a run with
+``checkpoints/final.pt`` is skipped, one with only ``last.pt`` resumes (``train.resume``).
+``--chunk i/n`` keeps the i-th of n contiguous slices of the full run list (seed-major, so
+``--seeds 0 1 2 --chunk 1/3`` is seed 0 of every algorithm) and is the same on every rerun.
+``--launcher local`` (default) trains through ``scripts/ablate.py``'s runner, ``--jobs`` at a
+time; ``joblib``, ``submitit_local`` and ``slurm`` build Hydra multiruns of
+``scripts/train.py -m hydra/launcher=<x>`` over the runs still to train. The plan (which
+runs, which skipped) is printed first; ``--dry-run`` prints only that (and the commands).
+
+``evaluate`` copies each finished run (final.pt, episode log, Hydra config) under
+``<out>/<task>`` (radius: ``<out>/radius/<task>``), plays every run against the fixed
+opponents and a side-swapped round-robin of all runs (cached per face-off, so a cut
+evaluation resumes), and writes ``summary.md``/``summary.json`` and the figures. Then
+``python scripts/report.py results/reproduction --faceoff-rounds 0`` builds the report from
+those files alone. Bad input fails with a one-line error and exit code 2 before any work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from ablate import train_run  # noqa: E402  (the resumable runner of the ablations)
+
+TASKS = ("battle", "battle_gathering", "predator_prey")
+ALGOS = ("gamfq", "mfq", "mfac", "pomfq", "gamfq_random_gate")
+RADIUS_TASKS = ("battle", "predator_prey")
+RADIUS_ALGOS = ("gamfq", "mfq")
+RADII = (2, 4, 6, 8)
+LAUNCHERS = ("local", "joblib", "submitit_local", "slurm")
+FIXED = ("scripted", "random", "chaser")
+# every run: no wandb, one torch thread, no in-training evaluation (the face-offs after
+# training score the runs); ablate.train_run adds the same three
+COMMON = ["logger=none", "train.threads=1", "train.eval_every=0"]
+
+
+class InputError(ValueError):
+    """Bad command-line input (reported as one line, exit code 2)."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run of the study: ``study`` is ``main`` or ``radius``."""
+
+    study: str
+    task: str
+    algo: str
+    seed: int
+    radius: int | None = None
+
+    @property
+    def variant(self) -> str:
+        """The run's folder name above ``s<seed>``: the algorithm, ``_r<R>`` in the radius study."""
+        return self.algo if self.radius is None else f"{self.algo}_r{self.radius}"
+
+    def dir(self, root: Path) -> Path:
+        """Where the run trains."""
+        return root / self.study / self.task / self.variant / f"s{self.seed}"
+
+    def overrides(self, extra: list[str]) -> list[str]:
+        """The Hydra overrides of the run (without ``seed``)."""
+        radius = [] if self.radius is None else [f"env.radius={self.radius}"]
+        return [f"env={self.task}", f"algo={self.algo}", *radius, *extra]
+
+    def status(self, root: Path) -> str:
+        """``done`` (final.pt), ``resume`` (last.pt only) or ``train`` (nothing yet)."""
+        ckpt = self.dir(root) / "checkpoints"
+        if (ckpt / "final.pt").is_file():
+            return "done"
+        return "resume" if (ckpt / "last.pt").is_file() else "train"
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the usage too)
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _csv(text: str) -> list[str]:
+    return [x for x in text.split(",") if x]
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options (subcommands ``train``, ``radius``, ``evaluate``)."""
+    p = _Parser(description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    for name in ("train", "radius"):
+        s = sub.add_parser(
+            name, help=f"train the {'radius ablation' if name == 'radius' else 'main study'}"
+        )
+        s.add_argument("--task", required=True)
+        default_algos = RADIUS_ALGOS if name == "radius" else ALGOS
+        s.add_argument("--algos", default=",".join(default_algos), help="comma-separated")
+        s.add_argument(
+            "--seeds", type=int, nargs="+", default=[0, 1] if name == "radius" else [0, 1, 2]
+        )
+        if name == "radius":
+            s.add_argument("--radii", default=",".join(map(str, RADII)), help="comma-separated R")
+        s.add_argument(
+            "--episodes", type=int, default=None, help="train.episodes (default: the schedule's)"
+        )
+        s.add_argument("--chunk", default="1/1", help="i/n: the i-th of n slices of the run list")
+        s.add_argument("--jobs", type=int, default=2, help="runs trained at once (default 2)")
+        s.add_argument("--launcher", default="local", help=f"one of {', '.join(LAUNCHERS)}")
+        s.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
+        s.add_argument("--extra", nargs="*", default=[], help="overrides added to every run")
+        s.add_argument("--dry-run", action="store_true", help="print the plan only")
+    e = sub.add_parser("evaluate", help="score the finished runs of a task")
+    e.add_argument("--task", required=True)
+    e.add_argument("--study", default="main", help="main | radius")
+    e.add_argument("--algos", default="", help="comma-separated variants (default: all found)")
+    e.add_argument("--rounds", type=int, default=200, help="round-robin rounds per pair")
+    e.add_argument(
+        "--fixed-rounds",
+        type=int,
+        default=None,
+        help="rounds per fixed opponent (default --rounds)",
+    )
+    e.add_argument(
+        "--opponents",
+        default=None,
+        help="fixed opponents (default scripted,random; radius: scripted)",
+    )
+    e.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
+    e.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
+    e.add_argument("--num-envs", type=int, default=8)
+    e.add_argument("--n-boot", type=int, default=200, help="bootstrap replicates")
+    e.add_argument("--no-progress", action="store_true")
+    e.add_argument("--dry-run", action="store_true", help="print the plan only")
+    return p.parse_args(argv)
+
+
+def parse_chunk(text: str) -> tuple[int, int]:
+    """``"i/n"`` -> ``(i, n)`` with ``1 <= i <= n``."""
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise InputError(f"--chunk {text!r}: expected i/n, e.g. 1/3") from None
+    if not 1 <= i <= n:
+        raise InputError(f"--chunk {text!r}: need 1 <= i <= n")
+    return i, n
+
+
+def take_chunk(runs: list[Run], i: int, n: int) -> list[Run]:
+    """The i-th (1-based) of n contiguous, near-equal slices of ``runs``."""
+    return runs[(i - 1) * len(runs) // n : i * len(runs) // n]
+
+
+def known_algos() -> list[str]:
+    """The algorithms with a config under ``conf/algo``."""
+    return sorted(p.stem for p in (ROOT / "conf" / "algo").glob("*.yaml"))
+
+
+def plan_runs(args: argparse.Namespace) -> list[Run]:
+    """The full, ordered run list of a ``train``/``radius`` command (seed-major), checked."""
+    study = "radius" if args.cmd == "radius" else "main"
+    tasks = RADIUS_TASKS if study == "radius" else TASKS
+    if args.task not in tasks:
+        raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
+    algos = _csv(args.algos)
+    bad = [a for a in algos if a not in known_algos()]
+    if bad or not algos:
+        raise InputError(
+            f"--algos {args.algos!r}: unknown {bad}; allowed: {', '.join(known_algos())}"
+        )
+    if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
+        raise InputError(f"--seeds {args.seeds}: need distinct seeds >= 0")
+    if args.launcher not in LAUNCHERS:
+        raise InputError(f"--launcher {args.launcher!r}; allowed: {', '.join(LAUNCHERS)}")
+    if args.jobs < 1:
+        raise InputError(f"--jobs {args.jobs} must be >= 1")
+    if args.episodes is not None and args.episodes < 1:
+        raise InputError(f"--episodes {args.episodes} must be >= 1")
+    radii: list[int | None] = [None]
+    if study == "radius":
+        try:
+            radii = [int(r) for r in _csv(args.radii)]
+        except ValueError:
+            raise InputError(f"--radii {args.radii!r}: expected integers, e.g. 2,4,6,8") from None
+        if not radii or min(radii) < 1:
+            raise InputError(f"--radii {args.radii!r}: need radii >= 1")
+    i, n = parse_chunk(args.chunk)
+    runs = [Run(study, args.task, a, s, r) for s in args.seeds for r in radii for a in algos]
+    return take_chunk(runs, i, n)
+
+
+def run_extra(args: argparse.Namespace) -> list[str]:
+    """The overrides every run of the command gets besides its own."""
+    return [*([f"train.episodes={args.episodes}"] if args.episodes else []), *args.extra]
+
+
+def check_overrides(runs: list[Run], extra: list[str]) -> None:
+    """Compose each variant's config as ``scripts/train.py`` would; raise on the first bad one."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_train_script", ROOT / "scripts" / "train.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    for run in {r.variant: r for r in runs}.values():
+        problem = script.precheck([*run.overrides(extra), *COMMON])
+        if problem is not None:
+            raise InputError(f"{run.variant}: {problem}")
+
+
+def print_plan(runs: list[Run], root: Path, header: str) -> dict[str, list[Run]]:
+    """Print one line per run (done / resume / train) and return the runs by status."""
+    by: dict[str, list[Run]] = {"done": [], "resume": [], "train": []}
+    print(header)
+    for r in runs:
+        st = r.status(root)
+        by[st].append(r)
+        note = {"done": "skip (finished)", "resume": "resume", "train": "train"}[st]
+        print(f"  {note:16s} {r.task} {r.variant} seed {r.seed}  {r.dir(root)}")
+    print(
+        f"  {len(by['done'])} finished (skipped), {len(by['resume'])} to resume, {len(by['train'])} to train"
+    )
+    return by
+
+
+def hydra_commands(
+    runs: list[Run], root: Path, launcher: str, jobs: int, extra: list[str]
+) -> list[list[str]]:
+    """Hydra multiruns (``scripts/train.py -m hydra/launcher=<x>``) that train ``runs``.
+
+    Runs still to start are grouped into sweeps ``algo=a,b seed=0,1`` (same task, radius and
+    seeds); each run to resume gets its own one-job sweep with ``train.resume``. Every job
+    writes to ``Run.dir`` (``hydra.sweep.dir``/``subdir``). ``--jobs`` becomes joblib's
+    ``n_jobs`` and SLURM's ``array_parallelism``; ``submitit_local`` (no such limit) gets
+    sweeps of at most ``jobs`` runs.
+    """
+    seeds_of: dict[tuple, list[int]] = defaultdict(list)
+    for r in runs:
+        if r.status(root) == "train":
+            seeds_of[(r.study, r.task, r.algo, r.radius)].append(r.seed)
+    # (study, task, seeds) -> algo -> radii, then radii -> algos: a full algo x R x seed
+    # product (the usual case) is one sweep
+    radii_of: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for (study, task, algo, radius), seeds in seeds_of.items():
+        radii_of[(study, task, tuple(seeds))][algo].append(radius)
+    sweeps = []
+    for (study, task, seeds), per_algo in radii_of.items():
+        algos_of: dict[tuple, list[str]] = defaultdict(list)
+        for algo, radii in per_algo.items():
+            algos_of[tuple(radii)].append(algo)
+        for radii, algos in algos_of.items():
+            if launcher == "submitit_local" and len(algos) * len(radii) * len(seeds) > jobs:
+                for a in algos:
+                    for r in radii:
+                        for k in range(0, len(seeds), jobs):
+                            sweeps.append((study, task, [r], [a], list(seeds[k : k + jobs]), None))
+            else:
+                sweeps.append((study, task, list(radii), algos, list(seeds), None))
+    for r in runs:
+        if r.status(root) == "resume":
+            sweeps.append((r.study, r.task, [r.radius], [r.algo], [r.seed], r.dir(root)))
+    cmds = []
+    for study, task, radii, algos, seeds, resume in sweeps:
+        plain = radii == [None]
+        sub = "${algo.name}" + ("" if plain else "_r${env.radius}") + "/s${seed}"
+        cmd = [sys.executable, str(ROOT / "scripts" / "train.py"), "-m"]
+        cmd += [f"hydra/launcher={launcher}", f"env={task}", f"algo={','.join(algos)}"]
+        cmd += [] if plain else [f"env.radius={','.join(map(str, radii))}"]
+        cmd += [f"seed={','.join(map(str, seeds))}", *COMMON, *extra]
+        cmd += [] if resume is None else [f"train.resume={resume}"]
+        cmd += [f"hydra.sweep.dir={root / study / task}", f"hydra.sweep.subdir={sub}"]
+        if launcher == "joblib":
+            cmd.append(f"hydra.launcher.n_jobs={jobs}")
+        elif launcher == "slurm":
+            cmd.append(f"hydra.launcher.array_parallelism={jobs}")
+        cmds.append(cmd)
+    return cmds
+
+
+def _env() -> dict[str, str]:
+    """The subprocess environment: this checkout first on PYTHONPATH (submitit jobs too)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
+    return env
+
+
+def train_command(args: argparse.Namespace) -> int:
+    """``train`` / ``radius``: print the plan, then train what is not finished."""
+    runs = plan_runs(args)
+    root = Path(args.root)
+    extra = run_extra(args)
+    check_overrides(runs, extra)
+    by = print_plan(
+        runs,
+        root,
+        f"plan: {runs[0].study if runs else args.cmd} study, "
+        f"task {args.task}, chunk {args.chunk}: {len(runs)} runs",
+    )
+    todo = by["resume"] + by["train"]
+    if args.launcher != "local":
+        cmds = hydra_commands(runs, root, args.launcher, args.jobs, extra)
+        for c in cmds:
+            print("  $ " + shlex.join(["python", *c[1:]]))
+    if args.dry_run or not todo:
+        return 0
+    failed: list[str] = []
+    if args.launcher == "local":
+        os.environ["PYTHONPATH"] = _env()["PYTHONPATH"]  # ablate.train_run's subprocess
+
+        def one(r: Run) -> None:
+            try:
+                train_run(r.dir(root), r.overrides(extra), r.seed)
+                print(f"done {r.variant} seed {r.seed}", flush=True)
+            except RuntimeError as err:
+                failed.append(str(err))
+
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            list(pool.map(one, todo))
+    else:
+        for c in cmds:
+            if subprocess.run(c, cwd=ROOT, env=_env()).returncode != 0:
+                failed.append(f"exit != 0: {' '.join(c[1:])}")
+    left = [r for r in runs if r.status(root) != "done"]
+    print(f"finished {len(runs) - len(left)}/{len(runs)} runs of this chunk")
+    for f in failed:
+        print(f"failed: {f}", file=sys.stderr)
+    return 1 if failed or left else 0
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def _rel(path: Path) -> Path:
+    """``path`` relative to the working directory when inside it (portable face-off JSONs)."""
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        return path
+
+
+def collect_finished(
+    root: Path, study: str, task: str, only: list[str]
+) -> tuple[list[Path], list[Path]]:
+    """The finished and unfinished run dirs ``<root>/<study>/<task>/<variant>/s<seed>``."""
+    base = root / study / task
+    done, unfinished = [], []
+    for d in sorted(base.glob("*/s*")) if base.is_dir() else []:
+        if only and d.parent.name not in only:
+            continue
+        if (d / "checkpoints" / "final.pt").is_file():
+            done.append(d)
+        elif (d / "checkpoints").is_dir():
+            unfinished.append(d)
+    return done, unfinished
+
+
+def copy_run(src: Path, dst: Path) -> Path:
+    """Copy what evaluation and the report need of a finished run (final.pt ~3 MB, the
+    episode log, the Hydra config); files already copied and not older are kept."""
+    for rel in ("checkpoints/final.pt", "episodes.jsonl", ".hydra/config.yaml"):
+        s, d = src / rel, dst / rel
+        if s.is_file() and (not d.is_file() or d.stat().st_mtime < s.stat().st_mtime):
+            d.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(s, d)
+    return dst
+
+
+def _pooled(matches: list[Any], key) -> dict[tuple[str, str], dict[str, int]]:
+    """Wins/draws/rounds of ``key(side1)`` against ``key(side2)`` summed over matches."""
+    out: dict[tuple[str, str], dict[str, int]] = defaultdict(
+        lambda: {"wins": 0, "draws": 0, "n": 0, "losses": 0}
+    )
+    for m in matches:
+        s = m.summary()
+        a, b = key(m, 1), key(m, 2)
+        if a == b:
+            continue
+        for (x, y), w, lo in (((a, b), s["wins"], s["losses"]), ((b, a), s["losses"], s["wins"])):
+            row = out[(x, y)]
+            row["wins"] += w
+            row["losses"] += lo
+            row["draws"] += s["draws"]
+            row["n"] += s["rounds"]
+    return dict(out)
+
+
+def write_summary(
+    out: Path, task: str, study: str, fixed: dict[str, list[Any]], tournament: Any
+) -> Path:
+    """``summary.md`` / ``summary.json`` and the figures of one evaluated task."""
+    from gamfq_trl.evaluation.plots import plot_faceoff_bars, plot_radius_ablation
+    from gamfq_trl.evaluation.stats import wilson_interval
+
+    variant = lambda m, side: (m.side1 if side == 1 else m.side2).split("/s")[0]  # noqa: E731
+    rows = []
+    for opp, matches in fixed.items():
+        per: dict[str, list[Any]] = defaultdict(list)
+        for m in matches:
+            per[variant(m, 1)].append(m.summary())
+        for v, ss in sorted(per.items()):
+            w, n = sum(s["wins"] for s in ss), sum(s["rounds"] for s in ss)
+            lo, hi = wilson_interval(w, n)
+            rows.append(
+                {
+                    "variant": v,
+                    "opponent": opp,
+                    "seeds": len(ss),
+                    "wins": w,
+                    "n": n,
+                    "draws": sum(s["draws"] for s in ss),
+                    "win_rate": w / n if n else None,
+                    "low": lo,
+                    "high": hi,
+                    "per_seed": [s["win_rate"] for s in ss],
+                }
+            )
+    heads = _pooled(tournament.matches, variant)
+    lines = [
+        f"# Reproduction study: {task} ({study})",
+        "",
+        "Generated by `scripts/reproduce.py evaluate`; see docs/reproduction.md.",
+        "",
+        "## Against the fixed opponents (pooled over seeds, Wilson 95%)",
+        "",
+        "| variant | opponent | seeds | W-D-L | win rate (95% CI) | per seed |",
+        "|---|---|---:|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['opponent']} | {r['seeds']} | {r['wins']}-{r['draws']}-"
+            f"{r['n'] - r['wins'] - r['draws']} | {r['win_rate']:.2f} ({r['low']:.2f}-"
+            f"{r['high']:.2f}) | {' / '.join(f'{x:.2f}' for x in r['per_seed'])} |"
+        )
+    lines += [
+        "",
+        "## Head to head (round-robin, pooled over seed pairs, Wilson 95%)",
+        "",
+        "| variant | against | rounds | W-D-L | win rate (95% CI) |",
+        "|---|---|---:|---|---|",
+    ]
+    for (a, b), h in sorted(heads.items()):
+        lo, hi = wilson_interval(h["wins"], h["n"])
+        lines.append(
+            f"| {a} | {b} | {h['n']} | {h['wins']}-{h['draws']}-{h['losses']} | "
+            f"{h['wins'] / h['n']:.2f} ({lo:.2f}-{hi:.2f}) |"
+        )
+    bars = [{"label": f"{a} v {b}", **h} for (a, b), h in sorted(heads.items()) if a < b]
+    bars += [
+        {
+            "label": f"{r['variant']} v {r['opponent']}",
+            "wins": r["wins"],
+            "n": r["n"],
+            "draws": r["draws"],
+        }
+        for r in rows
+    ]
+    figs = [
+        plot_faceoff_bars(
+            bars, out / "faceoff_bars.png", title=f"{task}: face-offs pooled over seeds"
+        )
+    ]
+    if study == "radius":
+        for opp in fixed:
+            pts = [
+                {
+                    "label": r["variant"].rsplit("_r", 1)[0],
+                    "radius": int(r["variant"].rsplit("_r", 1)[1]),
+                    "mean": r["win_rate"],
+                    "low": r["low"],
+                    "high": r["high"],
+                }
+                for r in rows
+                if r["opponent"] == opp
+            ]
+            figs.append(
+                plot_radius_ablation(
+                    pts,
+                    out / f"radius_vs_{opp}.png",
+                    metric=f"win rate vs {opp}",
+                    title=f"{task}: radius ablation (Wilson 95%)",
+                )
+            )
+        elo = [
+            {
+                "label": r["name"].rsplit("_r", 1)[0],
+                "radius": int(r["name"].rsplit("_r", 1)[1]),
+                "mean": r["rating"],
+                "low": r["low"],
+                "high": r["high"],
+            }
+            for r in tournament.ratings.get("algo_seeds", [])
+            if "_r" in r["name"]
+        ]
+        if elo:
+            figs.append(
+                plot_radius_ablation(
+                    elo,
+                    out / "radius_elo.png",
+                    metric="Bradley-Terry Elo",
+                    title=f"{task}: radius ablation, round-robin (bootstrap over seeds)",
+                )
+            )
+    lines += (
+        [""]
+        + [f"![{p.stem}]({p.name})" for p in figs]
+        + ["", "Round-robin tables: `round_robin.md`.", ""]
+    )
+    (out / "summary.json").write_text(
+        json.dumps(
+            {
+                "task": task,
+                "study": study,
+                "fixed": rows,
+                "head_to_head": [
+                    {"variant": a, "against": b, **h} for (a, b), h in sorted(heads.items())
+                ],
+            },
+            indent=1,
+        )
+    )
+    md = out / "summary.md"
+    md.write_text("\n".join(lines))
+    return md
+
+
+def evaluate_command(args: argparse.Namespace) -> int:
+    """``evaluate``: copy, face the fixed opponents, round-robin, summarise one task."""
+    if args.study not in ("main", "radius"):
+        raise InputError(f"--study {args.study!r}; allowed: main, radius")
+    tasks = RADIUS_TASKS if args.study == "radius" else TASKS
+    if args.task not in tasks:
+        raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
+    fixed_rounds = args.rounds if args.fixed_rounds is None else args.fixed_rounds
+    if args.rounds < 1 or fixed_rounds < 0 or args.num_envs < 1:
+        raise InputError("--rounds and --num-envs must be >= 1, --fixed-rounds >= 0")
+    default_opps = "scripted" if args.study == "radius" else "scripted,random"
+    opponents = _csv(args.opponents if args.opponents is not None else default_opps)
+    bad = [o for o in opponents if o not in FIXED]
+    if bad:
+        raise InputError(f"--opponents: unknown {bad}; allowed: {', '.join(FIXED)}")
+    root = Path(args.root)
+    done, unfinished = collect_finished(root, args.study, args.task, _csv(args.algos))
+    if len(done) < 2:
+        raise InputError(f"{root / args.study / args.task}: {len(done)} finished runs, need >= 2")
+    out = Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
+    print(f"plan: evaluate {args.study} {args.task}: {len(done)} finished runs -> {out}")
+    for d in done:
+        print(f"  run  {d.parent.name} {d.name}")
+    for d in unfinished:
+        print(f"  left out (not finished) {d.parent.name} {d.name}")
+    n_pairs = len(done) * (len(done) - 1) // 2
+    print(
+        f"  {n_pairs} round-robin pairs x {args.rounds} rounds, "
+        f"{len(done) * len(opponents)} fixed face-offs x {fixed_rounds} rounds"
+    )
+    if args.dry_run:
+        return 0
+    import torch
+
+    from gamfq_trl.evaluation.faceoff import faceoff, load_faceoff_json
+    from gamfq_trl.evaluation.runs import load_run
+    from gamfq_trl.evaluation.tournament import round_robin
+
+    torch.set_num_threads(1)
+    sides = []
+    for d in done:
+        copy = copy_run(d, out / "runs" / d.parent.name / d.name)
+        side = load_run(_rel(copy))
+        side.label = f"{d.parent.name}/{d.name}"
+        if args.study == "radius":
+            side.algo = d.parent.name  # Bradley-Terry per (algorithm, R), bootstrapped over seeds
+        sides.append(side)
+    fixed: dict[str, list[Any]] = {o: [] for o in opponents if fixed_rounds > 0}
+    for o in fixed:
+        for s in sides:
+            path = out / "vs_fixed" / f"faceoff_{s.label.replace('/', '_')}_vs_{o}.json"
+            res = load_faceoff_json(path) if path.is_file() else None
+            if res is None or res.rounds != fixed_rounds:
+                res = faceoff(s, o, rounds=fixed_rounds, num_envs=args.num_envs, progress=False)
+                res.to_json(path)
+            fixed[o].append(res)
+            print(f"  {s.label} vs {o}: {res.summary()['win_rate']:.2f}", flush=True)
+    t = round_robin(
+        sides,
+        rounds=args.rounds,
+        num_envs=args.num_envs,
+        n_boot=args.n_boot,
+        progress=not args.no_progress,
+        save_dir=out / "faceoffs",
+    )
+    md, _ = t.write(out)
+    summary = write_summary(out, args.task, args.study, fixed, t)
+    print(f"wrote {md} and {summary}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch the subcommand; return the exit code."""
+    args = parse_args(argv)
+    try:
+        if args.cmd == "evaluate":
+            return evaluate_command(args)
+        return train_command(args)
+    except (InputError, ValueError, FileNotFoundError) as err:  # RunError is a ValueError
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
