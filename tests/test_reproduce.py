@@ -1,0 +1,160 @@
+"""``scripts/reproduce.py`` (issue 12's study): the plan, skip/resume/chunk logic, the Hydra
+launcher commands, bad input, and a tiny train -> evaluate -> report round trip."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import ROOT
+from test_studies import TINY_SCRIPT_ENV
+
+# the tiny run as --extra (the study sets env= and algo=; --episodes sets train.episodes)
+TINY_EXTRA = [o for o in TINY_SCRIPT_ENV if not o.startswith("train.episodes")]
+TINY_EXTRA += ["train.checkpoint_every=1"]
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(f"_rep_{name}", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+rep = _script("reproduce")
+
+
+def _plan(argv: list[str]):
+    return rep.plan_runs(rep.parse_args(argv))
+
+
+def _fake(run, root: Path, *names: str) -> None:
+    ckpt = run.dir(root) / "checkpoints"
+    ckpt.mkdir(parents=True, exist_ok=True)
+    for n in names:
+        (ckpt / n).write_bytes(b"")
+
+
+def test_chunks_split_the_run_list_once_and_deterministically():
+    full = _plan(["train", "--task", "battle"])
+    assert len(full) == 15 and [r.seed for r in full[:5]] == [0] * 5  # seed-major
+    for n in (1, 2, 3, 4, 7, 15, 20):
+        parts = [
+            _plan(["train", "--task", "battle", "--chunk", f"{i}/{n}"]) for i in range(1, n + 1)
+        ]
+        assert [r for p in parts for r in p] == full
+    assert {r.seed for r in _plan(["train", "--task", "battle", "--chunk", "2/3"])} == {1}
+    radius = _plan(["radius", "--task", "predator_prey"])
+    assert len(radius) == 16 and {r.variant for r in radius} >= {"gamfq_r2", "mfq_r8"}
+
+
+def test_plan_statuses_and_hydra_commands(tmp_path):
+    runs = _plan(["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0", "1"])
+    done, resume = runs[0], runs[1]  # gamfq s0 finished, mfq s0 cut
+    _fake(done, tmp_path, "final.pt", "last.pt")
+    _fake(resume, tmp_path, "last.pt")
+    by = rep.print_plan(runs, tmp_path, "plan")
+    assert by["done"] == [done] and by["resume"] == [resume] and len(by["train"]) == 2
+    cmds = rep.hydra_commands(runs, tmp_path, "joblib", 2, ["train.episodes=3"])
+    assert len(cmds) == 2  # gamfq,mfq seed 1 in one sweep; the resume alone
+    sweep, again = (" ".join(c) for c in cmds)
+    assert "-m hydra/launcher=joblib env=battle algo=gamfq,mfq seed=1 " in sweep
+    assert "hydra.launcher.n_jobs=2" in sweep and "train.episodes=3" in sweep
+    assert f"hydra.sweep.dir={tmp_path / 'main' / 'battle'}" in sweep
+    assert "hydra.sweep.subdir=${algo.name}/s${seed}" in sweep and "train.resume" not in sweep
+    assert "algo=mfq seed=0 " in again and f"train.resume={resume.dir(tmp_path)}" in again
+    slurm = rep.hydra_commands(runs, tmp_path, "slurm", 8, [])
+    assert "hydra.launcher.array_parallelism=8" in " ".join(slurm[0])
+    # submitit_local has no parallelism limit: sweeps of at most --jobs runs
+    local = rep.hydra_commands(runs[2:], tmp_path, "submitit_local", 1, [])
+    assert [c[5] for c in local] == ["algo=gamfq", "algo=mfq"]
+    # the radius study's full algo x R x seed product is one sweep
+    radius = _plan(["radius", "--task", "battle", "--radii", "2,4"])
+    (cmd,) = rep.hydra_commands(radius, tmp_path, "slurm", 8, [])
+    assert "algo=gamfq,mfq env.radius=2,4 seed=0,1" in " ".join(cmd)
+    assert "hydra.sweep.subdir=${algo.name}_r${env.radius}/s${seed}" in cmd
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--task", "nope"],
+        ["train", "--task", "battle", "--algos", "gamfq,nope"],
+        ["train", "--task", "battle", "--chunk", "3/2"],
+        ["train", "--task", "battle", "--chunk", "x"],
+        ["train", "--task", "battle", "--seeds", "0", "0"],
+        ["train", "--task", "battle", "--launcher", "pbs"],
+        ["train", "--task", "battle", "--jobs", "0"],
+        ["train", "--task", "battle", "--extra", "algo.lr=abc"],
+        ["radius", "--task", "battle_gathering"],
+        ["radius", "--task", "battle", "--radii", "2,x"],
+        ["evaluate", "--task", "battle"],  # nothing trained under --root
+        ["evaluate", "--task", "battle", "--study", "nope"],
+        ["evaluate", "--task", "battle", "--opponents", "nobody"],
+        ["train", "--task", "battle", "--no-such-flag"],
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, tmp_path, capsys):
+    try:
+        rc = rep.main([*argv, "--root", str(tmp_path / "runs")])
+    except SystemExit as stop:  # argparse's own errors
+        rc = stop.code
+    assert rc == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_dry_run_prints_the_plan_and_touches_nothing(tmp_path, capsys):
+    argv = ["radius", "--task", "battle", "--seeds", "0", "--launcher", "slurm", "--dry-run"]
+    assert rep.main([*argv, "--root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "8 to train" in out and "train.py -m hydra/launcher=slurm" in out
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
+    root, out = tmp_path / "runs", tmp_path / "results"
+    argv = ["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0"]
+    argv += ["--episodes", "2", "--root", str(root), "--extra", *TINY_EXTRA]
+    assert rep.main(argv) == 0
+    final = root / "main" / "battle" / "gamfq" / "s0" / "checkpoints" / "final.pt"
+    stamp = final.stat().st_mtime_ns
+    assert rep.main(argv) == 0  # a rerun trains nothing
+    assert "2 finished (skipped)" in capsys.readouterr().out and final.stat().st_mtime_ns == stamp
+    ev = ["evaluate", "--task", "battle", "--rounds", "2", "--num-envs", "1", "--n-boot", "10"]
+    assert rep.main([*ev, "--root", str(root), "--out", str(out), "--no-progress"]) == 0
+    task = out / "battle"
+    assert (task / "runs" / "mfq" / "s0" / "checkpoints" / "final.pt").is_file()
+    assert len(list((task / "vs_fixed").glob("faceoff_*_vs_*.json"))) == 4
+    summary = json.loads((task / "summary.json").read_text())
+    assert {(r["variant"], r["opponent"]) for r in summary["fixed"]} == {
+        (a, o) for a in ("gamfq", "mfq") for o in ("scripted", "random")
+    }
+    assert "ELO Score1" in (task / "round_robin.md").read_text()
+    assert (task / "faceoff_bars.png").is_file()
+    # the report from the copied data alone, without the training folder
+    import shutil
+
+    shutil.rmtree(root)
+    assert _script("report").main([str(out), "--faceoff-rounds", "0"]) == 0
+    md = (out / "report.md").read_text()
+    assert "## Training curves" in md and "## Round-robin (`battle/round_robin.md`)" in md
+
+
+@pytest.mark.slow
+def test_submitit_local_launcher_trains_then_skips(tmp_path, capsys):
+    argv = ["train", "--task", "battle", "--algos", "mfq", "--seeds", "0", "1", "--episodes", "2"]
+    argv += ["--launcher", "submitit_local", "--root", str(tmp_path), "--extra", *TINY_EXTRA]
+    assert rep.main(argv) == 0
+    runs = [tmp_path / "main" / "battle" / "mfq" / f"s{s}" for s in (0, 1)]
+    assert all((r / "checkpoints" / "final.pt").is_file() for r in runs)
+    assert all((r / ".hydra" / "config.yaml").is_file() for r in runs)
+    capsys.readouterr()
+    assert rep.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "2 finished (skipped)" in out and "$ python" not in out
