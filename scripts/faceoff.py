@@ -23,7 +23,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("run1", help="run directory, 'random', 'chaser' or 'scripted'")
     p.add_argument("run2", help="run directory, 'random', 'chaser' or 'scripted'")
     p.add_argument("--rounds", type=int, default=1000, help="rounds in all (default 1000)")
-    p.add_argument("--which", default="final", help="final | best | last | epNNNNN (a snapshot)")
+    p.add_argument(
+        "--which", default="final", help="final | best | last | averaged | epNNNNN (a snapshot)"
+    )
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--task", default=None, help="task, needed only when both are fixed")
     p.add_argument("--num-envs", type=int, default=8, help="worlds stepped together")

@@ -22,7 +22,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run", help="a GAMFQ training run directory")
-    p.add_argument("--which", default="final", help="final | best | last | epNNNNN")
+    p.add_argument("--which", default="final", help="final | best | last | averaged | epNNNNN")
     p.add_argument("--opponent", default="chaser", help="random | chaser | scripted | self")
     p.add_argument("--steps", type=int, default=200, help="world steps per world")
     p.add_argument("--num-envs", type=int, default=4)

@@ -26,7 +26,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("run1", help="run directory, 'random', 'chaser' or 'scripted' (group A)")
     p.add_argument("run2", help="run directory, 'random', 'chaser' or 'scripted' (group B)")
     p.add_argument("--out", default="results/round.gif", help="GIF path")
-    p.add_argument("--which", default="final", help="final | best | last | epNNNNN (a snapshot)")
+    p.add_argument(
+        "--which", default="final", help="final | best | last | averaged | epNNNNN (a snapshot)"
+    )
     p.add_argument("--task", default=None, help="task, needed only when both are fixed")
     p.add_argument("--swap", action="store_true", help="RUN1 plays group B instead")
     p.add_argument("--seed", type=int, default=0)

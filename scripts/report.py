@@ -25,7 +25,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", default=None, help="Markdown path (default <folder>/report.md)")
     p.add_argument("--faceoff-rounds", type=int, default=0, help="quick face-off rounds per run")
     p.add_argument("--opponent", default="scripted", choices=["scripted", "chaser", "random"])
-    p.add_argument("--which", default="final", help="final | best | last | epNNNNN (a snapshot)")
+    p.add_argument(
+        "--which", default="final", help="final | best | last | averaged | epNNNNN (a snapshot)"
+    )
     p.add_argument("--num-envs", type=int, default=8)
     return p.parse_args(argv)
 

@@ -27,7 +27,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("entries", nargs="*", help="run directories, 'random', 'chaser' or 'scripted'")
     p.add_argument("--runs-dir", default=None, help="also add every run under this folder")
     p.add_argument("--rounds", type=int, default=1000, help="rounds per pair (default 1000)")
-    p.add_argument("--which", default="final", help="final | best | last | epNNNNN (a snapshot)")
+    p.add_argument(
+        "--which", default="final", help="final | best | last | averaged | epNNNNN (a snapshot)"
+    )
     p.add_argument("--out", default="results/round_robin", help="output folder")
     p.add_argument("--task", default=None, help="task, needed only when all are fixed")
     p.add_argument("--num-envs", type=int, default=8)

@@ -74,3 +74,48 @@ def test_evaluating_with_target_weights_leaves_training_unchanged(tmp_path):
 def test_bad_eval_weights_is_one_line_error(tmp_path):
     with pytest.raises(ValueError, match="train.eval_weights='avg' is not allowed"):
         train(compose_config([*TINY, "train.eval_weights=avg"]), tmp_path / "run")
+
+
+def test_average_last_writes_the_mean_of_the_last_snapshots(tmp_path):
+    over = ["train.episodes=3", "train.snapshot_every=1", "train.average_last=2"]
+    train(compose_config([*TINY, *SMALL, *over]), tmp_path / "run")
+    ckpts = tmp_path / "run" / "checkpoints"
+    avg = read_checkpoint(ckpts / "averaged.pt")
+    two, three = (read_checkpoint(ckpts / f"ep0000{i}.pt") for i in (2, 3))
+    assert avg["averaged_from"] == ["ep00002", "ep00003"]
+    moved = 0
+    for key, value in avg["groups"]["red"]["loss"].items():
+        a, b = two["groups"]["red"]["loss"][key], three["groups"]["red"]["loss"][key]
+        if value.is_floating_point():
+            torch.testing.assert_close(value, (a + b) / 2)
+            moved += int(not torch.equal(a, b))
+    assert moved > 0  # the snapshots differ, so the mean is a new network
+    assert avg["groups"]["red"]["optimizer"] is None
+    played = load_run(tmp_path / "run", which="averaged")
+    assert played.which == "averaged" and set(played.agents) == {"red", "blue"}
+
+
+def test_average_snapshots_cli_errors_and_writes(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "average_snapshots.py"
+    spec = importlib.util.spec_from_file_location("average_snapshots", path)
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    assert cli.main([str(tmp_path / "nothing")]) == 2
+    assert "no checkpoints/ folder" in capsys.readouterr().err
+    train(compose_config([*TINY, *SMALL]), tmp_path / "run")  # no snapshots
+    assert cli.main([str(tmp_path / "run")]) == 2
+    assert "no snapshots" in capsys.readouterr().err
+    train(compose_config([*TINY, *SMALL, "train.snapshot_every=1"]), tmp_path / "snap")
+    assert cli.main([str(tmp_path / "snap"), "--last", "2"]) == 0
+    assert read_checkpoint(tmp_path / "snap" / "checkpoints" / "averaged.pt")["averaged_from"] == [
+        "ep00001",
+        "ep00002",
+    ]
+
+
+def test_average_last_needs_snapshots(tmp_path):
+    with pytest.raises(ValueError, match="train.average_last=2 averages snapshots"):
+        train(compose_config([*TINY, "train.average_last=2"]), tmp_path / "run")

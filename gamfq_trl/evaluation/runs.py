@@ -33,7 +33,7 @@ __all__ = [
 
 FIXED_OPPONENTS = OPPONENTS
 """Names accepted in place of a run path."""
-CHECKPOINT_NAMES = ("final", "best", "last")
+CHECKPOINT_NAMES = ("final", "best", "last", "averaged")
 """Checkpoint files a run may hold (``checkpoints/<name>.pt``)."""
 STRUCTURAL_FREE = ("seed", "num_envs", "max_steps", "radius", "view_grid")
 """Env options two runs may differ in and still face each other (see :func:`eval_env_options`)."""

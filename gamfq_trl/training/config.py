@@ -51,6 +51,9 @@ class TrainConfig:
             evaluation, ``best.pt`` selection, later face-offs): ``online`` or ``target`` (the
             soft-updated target network, a Polyak average of the online weights); see
             :mod:`gamfq_trl.training.weights`.
+        average_last: at the end, write ``checkpoints/averaged.pt``, the mean of the
+            networks of the last N snapshots (needs ``snapshot_every`` > 0; 0: none); play it
+            with ``--which averaged``. See :func:`gamfq_trl.training.weights.average_snapshots`.
         team_reward: fraction of each agent's learning reward replaced by its team's mean
             reward at that step (0: the paper's individual rewards); see
             :mod:`gamfq_trl.training.team_reward`.
@@ -78,6 +81,7 @@ class TrainConfig:
     n_step: int = 1
     team_reward: float = 0.0
     eval_weights: str = "target"
+    average_last: int = 0
     snapshot_every: int = 0
 
 

@@ -53,7 +53,7 @@ from gamfq_trl.training.run_state import (
 )
 from gamfq_trl.training.sharing import SYMMETRIC_TASKS, share_network, swap_groups
 from gamfq_trl.training.team_reward import mix_team_reward
-from gamfq_trl.training.weights import EVAL_WEIGHTS
+from gamfq_trl.training.weights import EVAL_WEIGHTS, average_snapshots
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -77,7 +77,7 @@ def validate_config(cfg: DictConfig) -> None:
             raise ValueError(f"train.eval_opponents has {opp!r}; allowed: {list(FIXED_OPPONENTS)}")
     if int(t.n_step) < 1:
         raise ValueError(f"train.n_step={t.n_step} must be >= 1 (1: one-step TD targets)")
-    for name in ("eval_every", "opponent_pool", "snapshot_every"):
+    for name in ("eval_every", "opponent_pool", "snapshot_every", "average_last"):
         if int(t[name]) < 0:
             raise ValueError(f"train.{name}={t[name]} must be >= 0 (0 disables)")
     if int(t.eval_every) and (int(t.eval_rounds) < 2 or int(t.eval_num_envs) < 1):
@@ -87,6 +87,11 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
+    if int(t.average_last) and not int(t.snapshot_every):
+        raise ValueError(
+            f"train.average_last={t.average_last} averages snapshots: set train.snapshot_every "
+            "> 0 too"
+        )
     if t.eval_weights not in EVAL_WEIGHTS:
         raise ValueError(
             f"train.eval_weights={t.eval_weights!r} is not allowed; expected one of "
@@ -590,9 +595,11 @@ class SelfPlayTraining:
         )
 
     def finish(self) -> None:
-        """The run ended: ``final.pt``, ``best.pt`` when no evaluation wrote one, and drop
-        ``last.prev.pt`` (half the disk)."""
+        """The run ended: ``final.pt``, ``averaged.pt`` with ``train.average_last``, ``best.pt``
+        when no evaluation wrote one, and drop ``last.prev.pt`` (half the disk)."""
         self.checkpoint("final.pt")
+        if int(self.cfg.train.average_last):
+            average_snapshots(self.ckpt_dir, int(self.cfg.train.average_last))
         previous_path(self.ckpt_dir / "last.pt").unlink(missing_ok=True)
         if not (self.ckpt_dir / "best.pt").exists():
             self.checkpoint("best.pt")  # no evaluation ran: the final networks are the best we know
