@@ -118,4 +118,13 @@ def test_average_snapshots_cli_errors_and_writes(tmp_path, capsys):
 
 def test_average_last_needs_snapshots(tmp_path):
     with pytest.raises(ValueError, match="train.average_last=2 averages snapshots"):
-        train(compose_config([*TINY, "train.average_last=2"]), tmp_path / "run")
+        train(
+            compose_config([*TINY, "train.average_last=2", "train.snapshot_every=0"]),
+            tmp_path / "run",
+        )
+
+
+def test_a_run_without_snapshots_writes_no_average(tmp_path):
+    train(compose_config([*TINY, *SMALL]), tmp_path / "run")  # 2 episodes < snapshot_every
+    assert not (tmp_path / "run" / "checkpoints" / "averaged.pt").exists()
+    assert (tmp_path / "run" / "checkpoints" / "final.pt").exists()

@@ -52,8 +52,8 @@ class TrainConfig:
             soft-updated target network, a Polyak average of the online weights); see
             :mod:`gamfq_trl.training.weights`.
         average_last: at the end, write ``checkpoints/averaged.pt``, the mean of the
-            networks of the last N snapshots (needs ``snapshot_every`` > 0; 0: none); play it
-            with ``--which averaged``. See :func:`gamfq_trl.training.weights.average_snapshots`.
+            networks of the last N snapshots (needs ``snapshot_every`` > 0; 0: none; skipped
+            when the run made no snapshot); play it with ``--which averaged``. See :func:`gamfq_trl.training.weights.average_snapshots`.
         team_reward: fraction of each agent's learning reward replaced by its team's mean
             reward at that step (0: the paper's individual rewards); see
             :mod:`gamfq_trl.training.team_reward`.
@@ -81,8 +81,8 @@ class TrainConfig:
     n_step: int = 1
     team_reward: float = 0.0
     eval_weights: str = "target"
-    average_last: int = 0
-    snapshot_every: int = 0
+    average_last: int = 4
+    snapshot_every: int = 50
 
 
 def algo_schema(name: str) -> type:

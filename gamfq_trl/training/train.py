@@ -53,7 +53,7 @@ from gamfq_trl.training.run_state import (
 )
 from gamfq_trl.training.sharing import SYMMETRIC_TASKS, share_network, swap_groups
 from gamfq_trl.training.team_reward import mix_team_reward
-from gamfq_trl.training.weights import EVAL_WEIGHTS, average_snapshots
+from gamfq_trl.training.weights import EVAL_WEIGHTS, average_snapshots, snapshot_files
 
 
 def validate_config(cfg: DictConfig) -> None:
@@ -595,10 +595,11 @@ class SelfPlayTraining:
         )
 
     def finish(self) -> None:
-        """The run ended: ``final.pt``, ``averaged.pt`` with ``train.average_last``, ``best.pt``
-        when no evaluation wrote one, and drop ``last.prev.pt`` (half the disk)."""
+        """The run ended: ``final.pt``, ``averaged.pt`` with ``train.average_last`` (when a
+        snapshot exists: a run shorter than ``snapshot_every`` has none), ``best.pt`` when no
+        evaluation wrote one, and drop ``last.prev.pt`` (half the disk)."""
         self.checkpoint("final.pt")
-        if int(self.cfg.train.average_last):
+        if int(self.cfg.train.average_last) and snapshot_files(self.ckpt_dir):
             average_snapshots(self.ckpt_dir, int(self.cfg.train.average_last))
         previous_path(self.ckpt_dir / "last.pt").unlink(missing_ok=True)
         if not (self.ckpt_dir / "best.pt").exists():
