@@ -81,7 +81,7 @@ class TrainConfig:
     n_step: int = 1
     team_reward: float = 0.0
     eval_weights: str = "target"
-    average_last: int = 4
+    average_last: int = 0
     snapshot_every: int = 50
 
 
