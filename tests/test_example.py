@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import importlib.util
 import math
+import re
 import subprocess
 import sys
 import time
@@ -65,17 +66,26 @@ def test_example_env_has_mean_field_inputs(example):
 
 
 def test_example_trains(example):
-    out = example.main(updates=3, frames_per_batch=20, batch_size=8, hidden=16)
+    out = example.main(
+        batches=3, frames_per_batch=20, updates_per_batch=2, batch_size=8, eval_episodes=1
+    )
     for g in ("predator", "prey"):
-        assert len(out["losses"][g]) == 3
+        assert len(out["losses"][g]) == 6
         assert all(math.isfinite(v) for v in out["losses"][g])
         assert out["param_change"][g] > 0
     assert torch.get_num_threads() == 1
 
 
+def learned(before: float, after: float) -> bool:
+    """Greedy prey tagged per predator per step: clearly more after training than before
+    (measured: 0.003 -> 0.036 for seed 0, 0.006 -> 0.066 for seed 1)."""
+    return after > 2 * before + 0.01
+
+
 @pytest.mark.slow
-def test_example_default_run_within_a_minute():
-    """``python examples/pettingzoo_gamfq.py`` as a user runs it: <= 60 s with the defaults."""
+def test_example_default_run_within_a_minute_and_learns():
+    """``python examples/pettingzoo_gamfq.py`` as a user runs it: <= 60 s with the defaults,
+    and its greedy predators tag clearly more prey after training than before."""
     start = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, str(EXAMPLE)],
@@ -89,3 +99,16 @@ def test_example_default_run_within_a_minute():
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "predator: loss" in proc.stdout
     assert seconds <= 60, f"{seconds:.0f} s"
+    found = re.search(
+        r"per predator per step ([\d.]+) before training, ([\d.]+) after", proc.stdout
+    )
+    assert found, proc.stdout
+    before, after = float(found[1]), float(found[2])
+    assert learned(before, after), f"{before} -> {after}"
+
+
+@pytest.mark.slow
+def test_example_learns_with_another_seed(example):
+    out = example.main(seed=1)
+    before, after = out["greedy_before"]["predator"], out["greedy_after"]["predator"]
+    assert learned(before, after), f"{before} -> {after}"
