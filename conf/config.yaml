@@ -10,6 +10,10 @@ defaults:
 # what lets a team aim its attacks); algo.view_grid=false goes back to the feature vector
 algo:
   view_grid: true
+  # a wider network with a learning rate that decays over the run: together they held the
+  # gains of self-play (docs/learning.md "A wider network"); train=paper restores 64 / constant
+  hidden: 128
+  lr_end: 5.0e-5
 
 seed: 0          # seeds python, numpy, torch and the worlds (CPU runs are repeatable)
 device: cpu      # cpu | cuda | cuda:N (networks, replay buffer and losses)

@@ -10,6 +10,8 @@ train:
   shared_network: false
   batch_size: 32
 algo:
+  hidden: 64
+  lr_end: null
   recurrent: true
   view_grid: false
   lr: 1.0e-4
