@@ -401,6 +401,12 @@ def _pooled(matches: list[Any], key) -> dict[tuple[str, str], dict[str, int]]:
     return dict(out)
 
 
+def _radius_point(variant: str, mean: float, low: float, high: float) -> dict:
+    """One point of the radius figure from a ``<algo>_r<R>`` variant name."""
+    label, radius = variant.rsplit("_r", 1)
+    return {"label": label, "radius": int(radius), "mean": mean, "low": low, "high": high}
+
+
 def write_summary(
     out: Path, task: str, study: str, fixed: dict[str, list[Any]], tournament: Any
 ) -> Path:
@@ -479,13 +485,7 @@ def write_summary(
     if study == "radius":
         for opp in fixed:
             pts = [
-                {
-                    "label": r["variant"].rsplit("_r", 1)[0],
-                    "radius": int(r["variant"].rsplit("_r", 1)[1]),
-                    "mean": r["win_rate"],
-                    "low": r["low"],
-                    "high": r["high"],
-                }
+                _radius_point(r["variant"], r["win_rate"], r["low"], r["high"])
                 for r in rows
                 if r["opponent"] == opp
             ]
@@ -498,13 +498,7 @@ def write_summary(
                 )
             )
         elo = [
-            {
-                "label": r["name"].rsplit("_r", 1)[0],
-                "radius": int(r["name"].rsplit("_r", 1)[1]),
-                "mean": r["rating"],
-                "low": r["low"],
-                "high": r["high"],
-            }
+            _radius_point(r["name"], r["rating"], r["low"], r["high"])
             for r in tournament.ratings.get("algo_seeds", [])
             if "_r" in r["name"]
         ]

@@ -51,9 +51,12 @@ def evaluate_against_fixed(
     out: dict[str, float] = {}
     wins, margins = [], []
     weights = config.get("train", {}).get("eval_weights", "online")
-    for opp in opponents:
-        with target_weights(agents) if weights == "target" else nullcontext():
-            res = faceoff(current, opp, rounds=rounds, num_envs=num_envs, seed=seed, progress=False)
+    with target_weights(agents) if weights == "target" else nullcontext():  # one swap for all
+        results = {
+            opp: faceoff(current, opp, rounds=rounds, num_envs=num_envs, seed=seed, progress=False)
+            for opp in opponents
+        }
+    for opp, res in results.items():
         s = res.summary()
         margin = float(s["side1_mean_survivors"] - s["side2_mean_survivors"])
         out[f"eval/{opp}/win_rate"] = float(s["win_rate"])
