@@ -1,7 +1,11 @@
 """Predator-prey against the fixed teams, in the terms that mean something there (issue 10
 point 4): the fraction of prey caught by a run's predators against a fixed prey team,
 compared with the fixed predators' own catch against the same prey; and the fraction of prey
-a run's prey keep alive against fixed predators, compared with the fixed prey's.
+a run's prey keep alive against fixed predators, compared with the fixed prey's. When the
+fixed predators catch every prey, the round lengths compare instead: how fast a run's
+predators catch (``steps_our_predators`` vs ``steps_fixed_predators``) and how long a run's
+prey hold out against the fixed predators (``steps_our_prey_hold_out`` vs
+``steps_fixed_predators``, the fixed prey's time against the same predators).
 
     python scripts/pp_compare.py RUN [--opponent scripted] [--rounds 100]
 
@@ -108,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         "steps_fixed_predators": mean_ci(
             predator_lengths(fixed.records, "side1") + predator_lengths(fixed.records, "side2")
         ),
+        # ...and how long prey hold out against the fixed predators: ours vs the fixed prey
+        # (the same fixed-vs-fixed rounds as above, seen from the prey's side)
+        "steps_our_prey_hold_out": mean_ci(predator_lengths(ours.records, "side2")),
     }
     for key in list(out)[3:]:
         v = out[key]
