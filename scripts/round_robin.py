@@ -7,7 +7,7 @@ Entries can be run directories, ``random``, ``chaser`` or ``scripted``; ``--runs
 every run found under a folder. Writes ``round_robin.md`` (the paper's ELO table in the
 layout of its Tables 2-4, Bradley-Terry Elo per algorithm and per run with bootstrap
 intervals, and the wins matrix), ``round_robin.json`` and one
-``faceoffs/faceoff_<i>_<j>.json`` per pair (reused when present, so an interrupted
+``faceoffs/faceoff_<label1>__<label2>.json`` per pair (reused when present, so an interrupted
 tournament resumes). Bad input fails with a
 one-line error and exit code 2 before any round is played.
 """

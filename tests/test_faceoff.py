@@ -204,6 +204,28 @@ def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> Non
     assert len(list((tmp_path / "faceoffs").glob("faceoff_*.json"))) == 3
 
 
+def test_round_robin_that_gains_an_entry_replays_only_the_new_pairs(
+    runs: dict[str, Path], tmp_path: Path, monkeypatch
+) -> None:
+    import gamfq_trl.evaluation.tournament as tournament
+
+    played = []
+    real = tournament.faceoff
+
+    def counting(a, b, **kw):
+        played.append((a.label, b.label))
+        return real(a, b, **kw)
+
+    monkeypatch.setattr(tournament, "faceoff", counting)
+    opts = dict(rounds=2, num_envs=1, n_boot=5, progress=False, save_dir=tmp_path / "fo")
+    round_robin([runs["gamfq"], runs["mfq"]], **opts)
+    assert len(played) == 1
+    t = round_robin(["scripted", runs["gamfq"], runs["mfq"]], **opts)
+    # scripted now comes first, so list positions moved; the gamfq v mfq match is reused
+    assert len(played) == 3 and len(t.matches) == 3
+    assert all("scripted" in pair for pair in played[1:])
+
+
 def test_report_markdown_and_pngs(runs: dict[str, Path], tmp_path: Path) -> None:
     folder = tmp_path / "runs"
     shutil.copytree(runs["gamfq"].parent, folder)

@@ -379,6 +379,12 @@ def _unique_labels(sides: list[LoadedRun]) -> None:
             s.label = f"{s.label}#{n + 1}"
 
 
+def pair_cache_name(label1: str, label2: str) -> str:
+    """The file name under which :func:`round_robin` caches the match ``label1`` v ``label2``."""
+    safe = lambda x: x.replace("/", "_").replace(" ", "_")  # noqa: E731
+    return f"faceoff_{safe(label1)}__{safe(label2)}.json"
+
+
 def round_robin(
     entries: list[str | Path | LoadedRun],
     rounds: int = 1000,
@@ -395,8 +401,10 @@ def round_robin(
     """Every pair of ``entries`` (run dirs, ``random``, ``chaser``, ``scripted``) plays a face-off.
 
     All runs are loaded (and checked to share a task) before any round is played. With
-    ``save_dir``, each match is also written as ``<save_dir>/faceoff_<i>_<j>.json`` and an
-    existing file of that name is reused instead of replayed (resumable tournaments).
+    ``save_dir``, each match is also written as ``<save_dir>/faceoff_<label i>__<label j>.json``
+    (``/`` in labels becomes ``_``) and an existing file of that name with the same rounds is
+    reused instead of replayed: an interrupted tournament resumes, and one that gains entries
+    replays only the new pairs (the name holds the labels, not the list positions).
     """
     sides = [e if isinstance(e, LoadedRun) else load_run(e, which) for e in entries]
     if len(sides) < 2:
@@ -407,7 +415,9 @@ def round_robin(
     matches = []
     bar = tqdm(pairs, desc="round-robin", disable=not progress)
     for i, j in bar:
-        cached = Path(save_dir) / f"faceoff_{i}_{j}.json" if save_dir else None
+        cached = (
+            Path(save_dir) / pair_cache_name(sides[i].label, sides[j].label) if save_dir else None
+        )
         if cached is not None and cached.is_file():
             m = load_faceoff_json(cached)
             if m.side1 == sides[i].label and m.side2 == sides[j].label and m.rounds == rounds:
