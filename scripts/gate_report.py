@@ -4,8 +4,9 @@ whether the neighbour is in contact with an enemy (an enemy within Chebyshev dis
     python scripts/gate_report.py RUN [--which final] [--opponent chaser] [--steps 200]
 
 Plays the run's greedy group A against ``--opponent`` (``self`` for the run's own group B)
-and pools every real neighbour slot of every alive agent. Prints one table and writes
-``<RUN>/gate_report.json``.
+and pools every real neighbour slot of every alive agent. Also reads the keep fraction over
+training from the run's ``episodes.jsonl`` (mean over both groups per ``--bin`` episodes).
+Prints both tables and writes ``<RUN>/gate_report.json``.
 """
 
 from __future__ import annotations
@@ -27,12 +28,33 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, default=200, help="world steps per world")
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bin", type=int, default=50, help="episodes per keep-fraction bin")
     return p.parse_args(argv)
+
+
+def keep_fraction_curve(episodes: Path, bin_size: int = 50) -> list[dict[str, float]]:
+    """Mean ``<group>/keep_fraction`` of the logged training episodes per ``bin_size`` episodes:
+    rows ``first``, ``last`` (episode numbers, 1-based) and ``keep``. Lines without a keep
+    fraction (evaluations, other algorithms) are skipped."""
+    rows: list[float] = []
+    for line in episodes.read_text().splitlines():
+        rec = json.loads(line) if line.startswith("{") else {}
+        vals = [v for k, v in rec.items() if k.endswith("/keep_fraction")]
+        if vals and "length" in rec:
+            rows.append(sum(vals) / len(vals))
+    out = []
+    for i in range(0, len(rows), bin_size):
+        chunk = rows[i : i + bin_size]
+        out.append({"first": i + 1, "last": i + len(chunk), "keep": sum(chunk) / len(chunk)})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     """Play, pool the gate's keep probabilities, print and save the table."""
     args = parse_args(argv)
+    if args.bin < 1:
+        print(f"error: --bin {args.bin}; allowed: an int >= 1", file=sys.stderr)
+        return 2
     torch.set_num_threads(1)
     from tensordict.nn import set_interaction_type
     from torchrl.envs import Compose, TransformedEnv
@@ -89,6 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     for c, row in table["by_contact"].items():
         print(f"in contact with an enemy={c}: {row['n']} slots, keep {row['keep']:.3f}")
     out = Path(args.run) / "gate_report.json"
+    episodes = Path(args.run) / "episodes.jsonl"
+    if episodes.is_file():
+        table["keep_fraction_by_episode"] = keep_fraction_curve(episodes, args.bin)
+        print("episodes   keep fraction (training, both groups)")
+        for row in table["keep_fraction_by_episode"]:
+            print(f"{row['first']:4d}-{row['last']:<4d}  {row['keep']:.3f}")
     out.write_text(json.dumps(table, indent=1))
     print(f"wrote {out}")
     return 0

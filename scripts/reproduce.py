@@ -578,8 +578,9 @@ def evaluate_command(args: argparse.Namespace) -> int:
         copy = copy_run(d, out / "runs" / d.parent.name / d.name)
         side = load_run(_rel(copy))
         side.label = f"{d.parent.name}/{d.name}"
-        if args.study == "radius":
-            side.algo = d.parent.name  # Bradley-Terry per (algorithm, R), bootstrapped over seeds
+        # Bradley-Terry per variant, bootstrapped over seeds: the algorithm in the main study
+        # (or an extra variant folder such as ``gamfq_paper_gate``), (algorithm, R) in radius
+        side.algo = d.parent.name
         sides.append(side)
     fixed: dict[str, list[Any]] = {o: [] for o in opponents if fixed_rounds > 0}
     for o in fixed:
