@@ -55,6 +55,7 @@ ALGO_NAMES = {
     "pomfq": "POMFQ(FOR)",
     "iql": "IQL",
     "gamfq_random_gate": "GAMFQ(random gate)",
+    "gamfq_paper_gate": "GAMFQ(paper gate)",  # algo.gate=paper, a variant folder of the study
     "random": "Random",
     "chaser": "Chaser",
     "scripted": "Scripted",
