@@ -240,6 +240,25 @@ def test_report_markdown_and_pngs(runs: dict[str, Path], tmp_path: Path) -> None
         assert f"]({name})" in md
 
 
+def test_report_reads_run_copies_without_checkpoints(runs: dict[str, Path], tmp_path: Path) -> None:
+    """results/reproduction keeps no .pt files in git: the report then reads each run's Hydra
+    config and episode log."""
+    from gamfq_trl.training.checkpoint import read_checkpoint
+
+    folder = tmp_path / "copies"
+    for name in ("gamfq", "mfq"):
+        src, dst = runs[name], folder / name / "s0"
+        dst.mkdir(parents=True)
+        shutil.copy2(src / "episodes.jsonl", dst / "episodes.jsonl")
+        cfg = read_checkpoint(src / "checkpoints" / "final.pt")["config"]
+        (dst / ".hydra").mkdir()
+        OmegaConf.save(OmegaConf.create(cfg), dst / ".hydra" / "config.yaml")
+    assert not list(folder.rglob("*.pt"))
+    assert _script("report").main([str(folder), "--faceoff-rounds", "0"]) == 0
+    md = (folder / "report.md").read_text()
+    assert "gamfq" in md and "mfq" in md and (folder / "curves_battle_team.png").is_file()
+
+
 def test_render_gif(runs: dict[str, Path], tmp_path: Path) -> None:
     import imageio.v2 as imageio
 

@@ -53,7 +53,25 @@ def _config(run: Path) -> dict[str, Any] | None:
                 return read_checkpoint(p)["config"]
             except (ValueError, KeyError):
                 continue
+    # a run copied without its checkpoints (results/reproduction keeps no .pt files in git):
+    # the Hydra config that trained it
+    hydra_cfg = run / ".hydra" / "config.yaml"
+    if hydra_cfg.is_file():
+        from omegaconf import OmegaConf
+
+        return OmegaConf.to_container(OmegaConf.load(hydra_cfg), resolve=True)
     return None
+
+
+def _run_dirs(root: Path) -> list[Path]:
+    """Run folders under ``root``: with checkpoints, or with an episode log and the Hydra
+    config beside it (a copy without checkpoints)."""
+    dirs = set(find_run_dirs(root))
+    for cfg in root.rglob(".hydra/config.yaml"):
+        d = cfg.parent.parent
+        if (d / "episodes.jsonl").is_file():
+            dirs.add(d)
+    return sorted(dirs)
 
 
 def _effective_radius(task: str, radius: int | None, group: str) -> int:
@@ -67,13 +85,14 @@ def _effective_radius(task: str, radius: int | None, group: str) -> int:
 
 
 def collect_runs(root: str | Path) -> list[RunInfo]:
-    """Facts of every readable run under ``root`` (unreadable checkpoints are skipped)."""
+    """Facts of every readable run under ``root``: runs with checkpoints, and copies that keep
+    only ``episodes.jsonl`` and ``.hydra/config.yaml`` (unreadable checkpoints are skipped)."""
     from gamfq_trl.envs import group_names
     from gamfq_trl.training.episode_stats import read_episode_log
 
     root = Path(root)
     runs = []
-    for d in find_run_dirs(root):
+    for d in _run_dirs(root):
         cfg = _config(d)
         if cfg is None:
             continue
