@@ -2,21 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 
-from conftest import ROOT
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location(
-        "_gate_report", ROOT / "scripts" / "gate_report.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from conftest import load_script
 
 
 def test_keep_fraction_curve_bins_training_episodes_and_skips_other_lines(tmp_path):
@@ -27,6 +15,6 @@ def test_keep_fraction_curve_bins_training_episodes_and_skips_other_lines(tmp_pa
     lines.insert(1, {"eval/episode": 1, "eval/chaser/win_rate": 1.0})  # an evaluation line
     path = tmp_path / "episodes.jsonl"
     path.write_text("\n".join(json.dumps(x) for x in lines) + "\n")
-    curve = _script().keep_fraction_curve(path, bin_size=2)
+    curve = load_script("gate_report").keep_fraction_curve(path, bin_size=2)
     assert [(r["first"], r["last"]) for r in curve] == [(1, 2), (3, 3)]
     assert abs(curve[0]["keep"] - 0.2) < 1e-9 and abs(curve[1]["keep"] - 0.5) < 1e-9

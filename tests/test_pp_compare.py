@@ -2,21 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
+from conftest import load_script
 
-from conftest import ROOT
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("_pp_compare", ROOT / "scripts" / "pp_compare.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-pp = _script()
+pp = load_script("pp_compare")
 
 # two rounds of a side-swapped face-off: in the first side 1 plays the predators, in the
 # second side 1 plays the prey
