@@ -4,13 +4,16 @@ averaging (MFQ), measured side by side in one run.
     python scripts/bench_train.py                   # battle 25 v 25, default train settings
     python scripts/bench_train.py --steps 300 --updates 30 --threads 2
     python scripts/bench_train.py --scale           # + battle 81 v 81 (map 45), 256 v 256 (map 80)
+    python scripts/bench_train.py --num-envs 4      # acting on 4 worlds per step (env.num_envs)
 
 For each algorithm it times (1) acting: world steps/s of env + both groups' policies, and
 (2) learning: agent-samples/s of one mini-batch update of every group (``batch_size`` world
 steps x alive agents of all groups). Timings are interleaved between the two pipelines and the
 best of ``--repeats`` is kept. It then projects one episode's wall time with the default schedule
 (``replay_ratio * L / batch_size`` mini-batches per group for an episode of L steps) and a
-2000-episode self-play run, and prints the GAMFQ / MFQ ratios.
+2000-episode self-play run, and prints the GAMFQ / MFQ ratios. ``--num-envs N`` steps N worlds
+together when acting (``env.num_envs``: N times the agents per policy forward); world steps/s
+then count every world's step.
 
 ``--scale`` adds larger battles (:data:`SCALE_POINTS`, fewer steps and updates per timing):
 agent-steps/s of acting (world steps x alive agents of both teams) and agent-samples/s of
@@ -79,7 +82,8 @@ def build(algo: str, task: str, env_overrides: dict | None = None) -> dict:
 
 
 def time_acting(p: dict, steps: int) -> float:
-    """Seconds for ``steps`` world steps of env + policies."""
+    """Seconds for ``steps`` env steps of env + policies (each steps every world of the
+    batch)."""
     with torch.no_grad():
         t0 = time.perf_counter()
         p["data"] = p["env"].rollout(steps, p["policy"], break_when_any_done=False)
@@ -119,7 +123,8 @@ def measure(
 ) -> dict[str, dict[str, float]]:
     """Acting and update timings of GAMFQ and MFQ, interleaved, best of ``repeats``:
     ``acting_steps_s`` (world steps/s), ``update_s`` (one mini-batch of every group) and
-    ``agents`` (mean alive agents per world step, all groups)."""
+    ``agents`` (mean alive agents per world step, all groups). ``env_overrides["num_envs"]``
+    worlds are stepped together; ``acting_steps_s`` counts each world's step."""
     algos = ("gamfq", "mfq")
     pipes = {a: build(a, task, env_overrides) for a in algos}
     acting = dict.fromkeys(algos, float("inf"))
@@ -129,11 +134,16 @@ def measure(
             acting[a] = min(acting[a], time_acting(pipes[a], steps))
             update[a] = min(update[a], time_update(pipes[a], batch_size, updates))
     res = {}
+    worlds = (env_overrides or {}).get("num_envs", 1)
     for a in algos:
         flat = pipes[a]["data"].reshape(-1)
         groups = pipes[a]["groups"]
         alive = float(sum(flat.get((g, "mask")).sum() for g in groups)) / flat.numel()
-        res[a] = {"acting_steps_s": steps / acting[a], "update_s": update[a], "agents": alive}
+        res[a] = {
+            "acting_steps_s": steps * worlds / acting[a],
+            "update_s": update[a],
+            "agents": alive,
+        }
     return res
 
 
@@ -152,9 +162,15 @@ def main() -> None:
         action="store_true",
         help="also time battle 81 v 81 (map 45) and 256 v 256 (map 80) (a few minutes)",
     )
+    parser.add_argument(
+        "--num-envs", type=int, default=1, help="worlds stepped together when acting (env.num_envs)"
+    )
     args = parser.parse_args()
+    if args.num_envs < 1:
+        parser.error(f"--num-envs {args.num_envs} must be >= 1")
     torch.set_num_threads(args.threads)
-    base = measure(args.task, args.steps, args.updates, args.batch_size, args.repeats)
+    envs = {"num_envs": args.num_envs} if args.num_envs > 1 else None
+    base = measure(args.task, args.steps, args.updates, args.batch_size, args.repeats, envs)
     res = {}
     for a, m in base.items():
         r = {"acting_steps_s": m["acting_steps_s"]}
@@ -164,7 +180,8 @@ def main() -> None:
             r[f"episode_s_L{length}"] = length / r["acting_steps_s"] + n_updates * m["update_s"]
         res[a] = r
     print(
-        f"task={args.task} batch_size={args.batch_size} replay_ratio={args.replay_ratio} threads={args.threads}"
+        f"task={args.task} batch_size={args.batch_size} replay_ratio={args.replay_ratio}"
+        f" threads={args.threads} num_envs={args.num_envs}"
     )
     print(f"{'':24s}{'gamfq':>12s}{'mfq':>12s}{'gamfq/mfq':>12s}")
     rows = [
@@ -202,7 +219,12 @@ def print_scale(base: dict, args: argparse.Namespace) -> None:
             max(2, args.updates // 5),
             args.batch_size,
             2,
-            {"n_red": n, "n_blue": n, "map_size": size},
+            {
+                "n_red": n,
+                "n_blue": n,
+                "map_size": size,
+                **({"num_envs": args.num_envs} if args.num_envs > 1 else {}),
+            },
         )
     print(
         "\nscale (battle; acting agent-steps/s, training agent-samples/s, episode us per agent-step)"

@@ -1,0 +1,41 @@
+"""scripts/bench_train.py: the side-by-side measurement with several worlds per step."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from conftest import load_script
+
+
+@pytest.fixture(scope="module")
+def bench():
+    torch.set_num_threads(1)
+    return load_script("bench_train")
+
+
+def test_measure_with_two_worlds_counts_agents_per_world(bench, monkeypatch):
+    monkeypatch.setattr(bench, "time_acting", lambda p, steps: 2.0)  # 4 env steps in 2 s
+    res = bench.measure(
+        "battle",
+        steps=4,
+        updates=1,
+        batch_size=8,
+        repeats=1,
+        env_overrides={"num_envs": 2, "map_size": 16, "n_red": 3, "n_blue": 3},
+    )
+    assert set(res) == {"gamfq", "mfq"}
+    for m in res.values():
+        # alive agents per world step of both teams: 6 at most, not 12 for the two worlds
+        assert 0 < m["agents"] <= 6
+        # every env step steps both worlds: 4 x 2 world steps in 2 s
+        assert m["acting_steps_s"] == pytest.approx(4.0)
+        assert m["update_s"] > 0
+
+
+def test_bad_num_envs_is_one_line_error(bench, monkeypatch, capsys):
+    monkeypatch.setattr("sys.argv", ["bench_train.py", "--num-envs", "0"])
+    with pytest.raises(SystemExit) as err:
+        bench.main()
+    assert err.value.code == 2
+    assert "--num-envs 0 must be >= 1" in capsys.readouterr().err
