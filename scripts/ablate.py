@@ -128,8 +128,10 @@ def train_run(run_dir: Path, overrides: list[str], seed: int) -> float:
 
 
 def _wall_time(run_dir: Path) -> float:
-    rows = (run_dir / "episodes.jsonl").read_text().splitlines()
-    return float(json.loads(rows[-1])["wall_time"]) if rows else float("nan")
+    from gamfq_trl.training.episode_stats import read_episode_log
+
+    rows = read_episode_log(run_dir)
+    return float(rows[-1]["wall_time"]) if rows else float("nan")
 
 
 def score_run(run_dir: Path, opponent: str, rounds: int) -> dict:

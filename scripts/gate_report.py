@@ -5,7 +5,8 @@ whether the neighbour is in contact with an enemy (an enemy within Chebyshev dis
 
 Plays the run's greedy group A against ``--opponent`` (``self`` for the run's own group B)
 and pools every real neighbour slot of every alive agent. Also reads the keep fraction over
-training from the run's ``episodes.jsonl`` (mean over both groups per ``--bin`` episodes).
+training from the run's episode log (``episodes.jsonl``, or ``episodes.jsonl.gz`` in a
+copy; mean over both groups per ``--bin`` episodes).
 Prints both tables and writes ``<RUN>/gate_report.json``.
 """
 
@@ -34,11 +35,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def keep_fraction_curve(episodes: Path, bin_size: int = 50) -> list[dict[str, float]]:
     """Mean ``<group>/keep_fraction`` of the logged training episodes per ``bin_size`` episodes:
-    rows ``first``, ``last`` (episode numbers, 1-based) and ``keep``. Lines without a keep
-    fraction (evaluations, other algorithms) are skipped."""
+    rows ``first``, ``last`` (episode numbers, 1-based) and ``keep``. ``episodes``: the log
+    (plain or ``.gz``) or its run directory. Lines without a keep fraction (evaluations,
+    other algorithms) and a truncated last line are skipped."""
+    from gamfq_trl.training.episode_stats import read_episode_lines
+
     rows: list[float] = []
-    for line in episodes.read_text().splitlines():
-        rec = json.loads(line) if line.startswith("{") else {}
+    for rec in read_episode_lines(episodes):
+        if not isinstance(rec, dict):
+            continue
         vals = [v for k, v in rec.items() if k.endswith("/keep_fraction")]
         if vals and "length" in rec:
             rows.append(sum(vals) / len(vals))
@@ -61,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from gamfq_trl.envs import make_env
     from gamfq_trl.evaluation.runs import RunError, load_run
+    from gamfq_trl.training.episode_stats import find_episode_log
 
     try:
         run = load_run(args.run, args.which)
@@ -111,8 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     for c, row in table["by_contact"].items():
         print(f"in contact with an enemy={c}: {row['n']} slots, keep {row['keep']:.3f}")
     out = Path(args.run) / "gate_report.json"
-    episodes = Path(args.run) / "episodes.jsonl"
-    if episodes.is_file():
+    episodes = find_episode_log(args.run)
+    if episodes is not None:
         table["keep_fraction_by_episode"] = keep_fraction_curve(episodes, args.bin)
         print("episodes   keep fraction (training, both groups)")
         for row in table["keep_fraction_by_episode"]:

@@ -16,7 +16,7 @@ files allow, and says on stderr what it skips:
 * ``<task>_training_curves.png``: per variant, the mean over seeds of the team reward per
   episode (battle tasks: mean of the two teams, as ``report.py``; other tasks: one panel
   per group), smoothed with a moving average, with its least-squares line
-  (``runs/<variant>/s<seed>/episodes.jsonl``; the paper's Fig. 3);
+  (``runs/<variant>/s<seed>/episodes.jsonl[.gz]``; the paper's Fig. 3);
 * ``<task>_gate_keep.png``: the GAMFQ gate's keep fraction over training (mean over seeds,
   one faint line per seed), by neighbour distance and by contact with an enemy
   (``gate/<variant>_s<seed>_gate_report.json``; a report without the training curve takes
@@ -55,7 +55,7 @@ from PIL import Image  # noqa: E402
 from gamfq_trl.evaluation.report import BATTLE  # noqa: E402
 from gamfq_trl.evaluation.stats import wilson_interval  # noqa: E402
 from gamfq_trl.evaluation.tournament import PAPER_ORDER, display  # noqa: E402
-from gamfq_trl.training.episode_stats import read_episode_log  # noqa: E402
+from gamfq_trl.training.episode_stats import find_episode_log, read_episode_log  # noqa: E402
 
 DPI = 110
 TASK_FILES = ("summary.json", "round_robin.json", "runs", "gate")
@@ -118,18 +118,19 @@ def task_variants(task_dir: Path) -> set[str]:
 
 
 def read_log(path: Path) -> list[dict[str, Any]]:
-    """The training-episode records of an ``episodes.jsonl`` (later lines win for a repeated
-    episode; lines without ``length`` are skipped)."""
+    """The training-episode records of an episode log, plain or ``.gz`` (later lines win for
+    a repeated episode; lines without ``length`` are skipped)."""
     return [r for r in read_episode_log(path) if "length" in r]
 
 
 def find_logs(task_dir: Path) -> dict[str, dict[int, Path]]:
-    """``variant -> seed -> episode log`` of the runs under ``task_dir/runs``."""
+    """``variant -> seed -> episode log`` (``episodes.jsonl``, else ``episodes.jsonl.gz``)
+    of the runs under ``task_dir/runs``."""
     logs: dict[str, dict[int, Path]] = defaultdict(dict)
-    for p in sorted((task_dir / "runs").glob("*/s*/episodes.jsonl")):
-        seed = p.parent.name[1:]
-        if seed.isdigit():
-            logs[p.parent.parent.name][int(seed)] = p
+    for d in sorted((task_dir / "runs").glob("*/s*")):
+        seed = d.name[1:]
+        if seed.isdigit() and d.is_dir() and (p := find_episode_log(d)) is not None:
+            logs[d.parent.name][int(seed)] = p
     return dict(logs)
 
 
@@ -550,7 +551,7 @@ MAKERS: dict[str, Callable[..., Path | None]] = {
 NEEDS = {
     "faceoff_bars": "summary.json with 'fixed' rows",
     "elo_over_seeds": "round_robin.json with ratings.algo_seeds",
-    "training_curves": "runs/<variant>/s<seed>/episodes.jsonl",
+    "training_curves": "runs/<variant>/s<seed>/episodes.jsonl[.gz]",
     "gate_keep": "gate/<variant>_s<seed>_gate_report.json",
 }
 """What each figure reads, for the note on a skipped one."""

@@ -242,18 +242,28 @@ def test_report_markdown_and_pngs(runs: dict[str, Path], tmp_path: Path) -> None
 
 def test_report_reads_run_copies_without_checkpoints(runs: dict[str, Path], tmp_path: Path) -> None:
     """results/reproduction keeps no .pt files in git: the report then reads each run's Hydra
-    config and episode log."""
+    config and episode log (plain, or gzipped as ``scripts/reproduce.py evaluate`` copies it)."""
+    import gzip
+
+    from gamfq_trl.evaluation.report import collect_runs
     from gamfq_trl.training.checkpoint import read_checkpoint
+    from gamfq_trl.training.episode_stats import read_episode_log
 
     folder = tmp_path / "copies"
     for name in ("gamfq", "mfq"):
         src, dst = runs[name], folder / name / "s0"
         dst.mkdir(parents=True)
-        shutil.copy2(src / "episodes.jsonl", dst / "episodes.jsonl")
+        if name == "mfq":
+            with gzip.open(dst / "episodes.jsonl.gz", "wb") as f:
+                f.write((src / "episodes.jsonl").read_bytes())
+        else:
+            shutil.copy2(src / "episodes.jsonl", dst / "episodes.jsonl")
         cfg = read_checkpoint(src / "checkpoints" / "final.pt")["config"]
         (dst / ".hydra").mkdir()
         OmegaConf.save(OmegaConf.create(cfg), dst / ".hydra" / "config.yaml")
     assert not list(folder.rglob("*.pt"))
+    episodes = {r["algo"]: r["episodes"] for r in collect_runs(folder)}
+    assert episodes == {n: len(read_episode_log(runs[n])) for n in ("gamfq", "mfq")}
     assert _script("report").main([str(folder), "--faceoff-rounds", "0"]) == 0
     md = (folder / "report.md").read_text()
     assert "gamfq" in md and "mfq" in md and (folder / "curves_battle_team.png").is_file()

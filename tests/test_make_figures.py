@@ -138,6 +138,24 @@ def test_a_task_with_only_some_files_gets_only_those_figures(tmp_path):
     assert [p.name for p in out.iterdir()] == ["battle_gathering_training_curves.png"]
 
 
+def test_gzipped_episode_logs_give_the_same_figures(tmp_path):
+    """results/reproduction keeps the logs as ``episodes.jsonl.gz``: same curves, same PNGs."""
+    import gzip
+
+    results = tmp_path / "results"
+    d = _task(results, "battle", ("red", "blue"), gate=True)
+    assert mf.main(["--results", str(results), "--out", str(tmp_path / "plain")]) == 0
+    for p in sorted((d / "runs").glob("*/s*/episodes.jsonl")):
+        with gzip.GzipFile(p.with_name("episodes.jsonl.gz"), "wb", mtime=0) as f:
+            f.write(p.read_bytes())
+        p.unlink()
+    assert {v: sorted(s) for v, s in mf.find_logs(d).items()} == {v: [0, 1] for v in VARIANTS}
+    assert mf.main(["--results", str(results), "--out", str(tmp_path / "gz")]) == 0
+    for n in mf.MAKERS:
+        name = f"battle_{n}.png"
+        assert (tmp_path / "gz" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes()
+
+
 @pytest.mark.parametrize("make", [False, True], ids=["missing", "empty"])
 def test_missing_or_empty_results_folder_exits_2_naming_it(tmp_path, capsys, make):
     results = tmp_path / "nothing_here"

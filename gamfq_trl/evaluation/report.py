@@ -64,12 +64,14 @@ def _config(run: Path) -> dict[str, Any] | None:
 
 
 def _run_dirs(root: Path) -> list[Path]:
-    """Run folders under ``root``: with checkpoints, or with an episode log and the Hydra
-    config beside it (a copy without checkpoints)."""
+    """Run folders under ``root``: with checkpoints, or with an episode log (plain or
+    ``.gz``) and the Hydra config beside it (a copy without checkpoints)."""
+    from gamfq_trl.training.episode_stats import find_episode_log
+
     dirs = set(find_run_dirs(root))
     for cfg in root.rglob(".hydra/config.yaml"):
         d = cfg.parent.parent
-        if (d / "episodes.jsonl").is_file():
+        if find_episode_log(d) is not None:
             dirs.add(d)
     return sorted(dirs)
 
@@ -86,9 +88,10 @@ def _effective_radius(task: str, radius: int | None, group: str) -> int:
 
 def collect_runs(root: str | Path) -> list[RunInfo]:
     """Facts of every readable run under ``root``: runs with checkpoints, and copies that keep
-    only ``episodes.jsonl`` and ``.hydra/config.yaml`` (unreadable checkpoints are skipped)."""
+    only the episode log (``episodes.jsonl`` or ``episodes.jsonl.gz``) and
+    ``.hydra/config.yaml`` (unreadable checkpoints are skipped)."""
     from gamfq_trl.envs import group_names
-    from gamfq_trl.training.episode_stats import read_episode_log
+    from gamfq_trl.training.episode_stats import find_episode_log, read_episode_log
 
     root = Path(root)
     runs = []
@@ -98,8 +101,8 @@ def collect_runs(root: str | Path) -> list[RunInfo]:
             continue
         task = cfg["env"]["task"]
         groups = list(group_names(task))
-        log = d / "episodes.jsonl"
-        recs = read_episode_log(log) if log.is_file() else []
+        log = find_episode_log(d)
+        recs = read_episode_log(log) if log is not None else []
         curve = {g: [float(r.get(f"{g}/reward", math.nan)) for r in recs] for g in groups}
         runs.append(
             RunInfo(

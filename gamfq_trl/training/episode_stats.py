@@ -3,6 +3,7 @@ attack accuracy and reach use."""
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 from typing import Any
@@ -117,12 +118,79 @@ class EpisodeLog:
         self.file.close()
 
 
+EPISODE_LOG = "episodes.jsonl"
+"""The episode log training writes (and appends to on resume) in its run directory."""
+EPISODE_LOG_GZ = EPISODE_LOG + ".gz"
+"""The gzip-compressed copy of it kept in git (``results/reproduction/.../runs``)."""
+
+
+def find_episode_log(path: str | Path) -> Path | None:
+    """The episode log of ``path`` or ``None``: ``path`` itself when it is a file; else, for
+    a run directory, its ``episodes.jsonl`` or, failing that, its ``episodes.jsonl.gz``; for
+    a missing ``X.jsonl`` (``X.jsonl.gz``), the file of the other name beside it."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    if path.name.endswith(".jsonl"):
+        candidates = [path.with_name(path.name + ".gz")]
+    elif path.name.endswith(".jsonl.gz"):
+        candidates = [path.with_name(path.name[: -len(".gz")])]
+    else:
+        candidates = [path / EPISODE_LOG, path / EPISODE_LOG_GZ]
+    return next((p for p in candidates if p.is_file()), None)
+
+
+def episode_log_path(path: str | Path) -> Path:
+    """:func:`find_episode_log`, raising a one-line :class:`FileNotFoundError` naming the
+    paths looked at when there is none."""
+    found = find_episode_log(path)
+    if found is None:
+        path = Path(path)
+        if path.name.endswith(".jsonl"):
+            names = [path, path.with_name(path.name + ".gz")]
+        elif path.name.endswith(".jsonl.gz"):
+            names = [path.with_name(path.name[: -len(".gz")]), path]
+        else:
+            names = [path / EPISODE_LOG, path / EPISODE_LOG_GZ]
+        raise FileNotFoundError(f"no episode log: neither {names[0]} nor {names[1]} exists")
+    return found
+
+
+def read_episode_lines(path: str | Path) -> list[Any]:
+    """Every JSON value of an episode log, in file order (repeats included): ``path`` is a
+    run directory or a log file, plain or gzip (see :func:`episode_log_path`). Blank lines
+    are skipped, and so is a last line that does not parse (a run killed mid-write); a bad
+    line before it raises a one-line :class:`ValueError` naming the file and line."""
+    path = episode_log_path(path)
+    try:
+        if path.name.endswith(".gz"):
+            with gzip.open(path, "rt", encoding="utf-8") as f:
+                lines = f.read().splitlines()
+        else:
+            lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, EOFError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: unreadable episode log ({err})") from None
+    while lines and not lines[-1].strip():
+        lines.pop()
+    out = []
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError as err:
+            if i == len(lines) - 1:
+                break  # cut by a kill mid-write (training drops it when it resumes)
+            raise ValueError(f"{path}:{i + 1}: not a JSON line ({err})") from None
+    return out
+
+
 def read_episode_log(path: str | Path) -> list[dict[str, Any]]:
-    """The records of an ``episodes.jsonl`` (later lines win for a repeated episode)."""
+    """The records of an episode log in episode order, later lines winning for a repeated
+    episode: ``path`` is a run directory (its ``episodes.jsonl``, else
+    ``episodes.jsonl.gz``) or a log file, plain or gzip; a truncated last line is skipped
+    (see :func:`read_episode_lines`)."""
     by_episode: dict[int, dict[str, Any]] = {}
-    with open(path) as f:
-        for line in f:
-            if line.strip():
-                rec = json.loads(line)
-                by_episode[int(rec["episode"])] = rec
+    for rec in read_episode_lines(path):
+        by_episode[int(rec["episode"])] = rec
     return [by_episode[k] for k in sorted(by_episode)]
