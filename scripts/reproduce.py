@@ -16,17 +16,19 @@ time; ``joblib``, ``submitit_local`` and ``slurm`` build Hydra multiruns of
 ``scripts/train.py -m hydra/launcher=<x>`` over the runs still to train. The plan (which
 runs, which skipped) is printed first; ``--dry-run`` prints only that (and the commands).
 
-``evaluate`` copies each finished run (final.pt, episode log, Hydra config) under
-``<out>/<task>`` (radius: ``<out>/radius/<task>``), plays every run against the fixed
-opponents and a side-swapped round-robin of all runs (cached per face-off, so a cut
-evaluation resumes), and writes ``summary.md``/``summary.json`` and the figures. Then
-``python scripts/report.py results/reproduction --faceoff-rounds 0`` builds the report from
-those files alone. Bad input fails with a one-line error and exit code 2 before any work.
+``evaluate`` copies each finished run (final.pt, the episode log gzipped as
+``episodes.jsonl.gz``, the Hydra config) under ``<out>/<task>`` (radius:
+``<out>/radius/<task>``), plays every run against the fixed opponents and a side-swapped
+round-robin of all runs (cached per face-off, so a cut evaluation resumes), and writes
+``summary.md``/``summary.json`` and the figures. Then ``python scripts/report.py
+results/reproduction --faceoff-rounds 0`` builds the report from those files alone. Bad
+input fails with a one-line error and exit code 2 before any work.
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import os
 import shlex
@@ -371,14 +373,41 @@ def collect_finished(
     return done, unfinished
 
 
+def _gzip_copy(src: Path, dst: Path) -> None:
+    """``src`` gzip-compressed into ``dst`` with the same bytes for the same input (no name
+    or time in the header), written atomically; ``dst`` gets ``src``'s modification time,
+    as ``shutil.copy2`` gives, for the up-to-date check of :func:`copy_run`."""
+    tmp = dst.with_name(dst.name + ".tmp")
+    with (
+        open(src, "rb") as f,
+        open(tmp, "wb") as raw,
+        gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz,
+    ):
+        shutil.copyfileobj(f, gz)
+    st = src.stat()
+    os.utime(tmp, ns=(st.st_atime_ns, st.st_mtime_ns))
+    tmp.replace(dst)
+
+
 def copy_run(src: Path, dst: Path) -> Path:
     """Copy what evaluation and the report need of a finished run (final.pt ~3 MB, the
-    episode log, the Hydra config); files already copied and not older are kept."""
-    for rel in ("checkpoints/final.pt", "episodes.jsonl", ".hydra/config.yaml"):
-        s, d = src / rel, dst / rel
+    episode log as ``episodes.jsonl.gz``, the Hydra config); files already copied and not
+    older than their source are kept. A plain ``episodes.jsonl`` left in ``dst`` by an
+    older copy is removed (the readers would prefer it to the ``.gz``)."""
+    for rel, out in (
+        ("checkpoints/final.pt", "checkpoints/final.pt"),
+        ("episodes.jsonl", "episodes.jsonl.gz"),
+        (".hydra/config.yaml", ".hydra/config.yaml"),
+    ):
+        s, d = src / rel, dst / out
         if s.is_file() and (not d.is_file() or d.stat().st_mtime < s.stat().st_mtime):
             d.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(s, d)
+            if out.endswith(".gz"):
+                _gzip_copy(s, d)
+            else:
+                shutil.copy2(s, d)
+    if (dst / "episodes.jsonl.gz").is_file():
+        (dst / "episodes.jsonl").unlink(missing_ok=True)
     return dst
 
 

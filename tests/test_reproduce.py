@@ -117,6 +117,37 @@ def test_dry_run_prints_the_plan_and_touches_nothing(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_copy_run_gzips_the_episode_log_deterministically(tmp_path):
+    import gzip
+    import os
+
+    from gamfq_trl.training.episode_stats import read_episode_log
+
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    (src / "checkpoints").mkdir(parents=True)
+    (src / "checkpoints" / "final.pt").write_bytes(b"weights")
+    (src / ".hydra").mkdir()
+    (src / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    recs = [{"episode": e, "length": 5, "red/reward": 1.5 * e} for e in range(1, 4)]
+    (src / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    dst.mkdir()
+    (dst / "episodes.jsonl").write_text("stale\n")  # an older, uncompressed copy
+    rep.copy_run(src, dst)
+    gz = dst / "episodes.jsonl.gz"
+    assert not (dst / "episodes.jsonl").exists() and gz.is_file()
+    assert (dst / "checkpoints" / "final.pt").read_bytes() == b"weights"
+    assert read_episode_log(dst) == recs
+    assert gzip.decompress(gz.read_bytes()) == (src / "episodes.jsonl").read_bytes()
+    first = gz.read_bytes()
+    assert first[4:8] == b"\0\0\0\0"  # gzip header mtime 0: same bytes on every rerun
+    stamp = gz.stat().st_mtime_ns
+    rep.copy_run(src, dst)  # up to date: kept as it is
+    assert gz.stat().st_mtime_ns == stamp
+    os.utime(src / "episodes.jsonl", ns=(stamp + 10**9, stamp + 10**9))  # a newer source
+    rep.copy_run(src, dst)
+    assert gz.stat().st_mtime_ns == stamp + 10**9 and gz.read_bytes() == first
+
+
 def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     root, out = tmp_path / "runs", tmp_path / "results"
     argv = ["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0"]
@@ -130,6 +161,8 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert rep.main([*ev, "--root", str(root), "--out", str(out), "--no-progress"]) == 0
     task = out / "battle"
     assert (task / "runs" / "mfq" / "s0" / "checkpoints" / "final.pt").is_file()
+    assert (task / "runs" / "mfq" / "s0" / "episodes.jsonl.gz").is_file()
+    assert not (task / "runs" / "mfq" / "s0" / "episodes.jsonl").exists()
     assert len(list((task / "vs_fixed").glob("faceoff_*_vs_*.json"))) == 4
     summary = json.loads((task / "summary.json").read_text())
     assert {(r["variant"], r["opponent"]) for r in summary["fixed"]} == {
