@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import LossModule
@@ -37,10 +38,20 @@ class GroupLoss(LossModule):
         keys += list(network.in_keys) + [("next", k) for k in network.in_keys]
         return list(dict.fromkeys(keys))
 
-    def _run_network(self, td: TensorDictBase, params: TensorDictBase) -> TensorDictBase:
-        """The network's outputs on ``td`` with ``params`` (written into a shallow copy)."""
+    def _run_network(
+        self,
+        td: TensorDictBase,
+        params: TensorDictBase,
+        part: TensorDictModuleBase | None = None,
+    ) -> TensorDictBase:
+        """The network's outputs on ``td`` with ``params`` (written into a shallow copy:
+        ``td`` itself is left as it was).
+
+        ``part``: run this module instead of the whole network, with the network's ``params``
+        loaded; it must be made of the network's own sub-modules (e.g. the network without its
+        mean-action module, :func:`~gamfq_trl.objectives.mean_field_dqn.network_given`)."""
         td = td.copy()
         network = getattr(self, self.network_attr)
         with params.to_module(network, preserve_module_state=False):
-            network(td)
+            (network if part is None else part)(td)
         return td

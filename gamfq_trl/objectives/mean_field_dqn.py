@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
-from tensordict.nn import TensorDictModuleBase, dispatch
-from tensordict.utils import NestedKey
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential, dispatch
+from tensordict.utils import NestedKey, unravel_key
+from torch import nn
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 from torchrl.objectives.value import TD0Estimator
 from torchrl.objectives.value.functional import td0_return_estimate
@@ -18,6 +19,63 @@ from gamfq_trl.modules.exploration import BoltzmannActionSelector, boltzmann_pro
 from gamfq_trl.objectives.common import GroupLoss
 
 TARGETS = ("boltzmann", "double", "max")
+
+
+def network_given(network: TensorDictModuleBase, key: NestedKey) -> TensorDictSequential:
+    """``network`` without the modules that write ``key``, to run on a tensordict that already
+    holds ``key`` (the mean action stored when acting, or one drawn by an earlier pass).
+
+    The result is made of ``network``'s own sub-modules, so it runs with the parameters loaded
+    into ``network`` (see :meth:`~gamfq_trl.objectives.common.GroupLoss._run_network`).
+    Raises a one-line ``ValueError`` unless taking ``key`` as given cannot change what the
+    rest of the network computes or learns: ``network`` is a ``TensorDictSequential``, its
+    top-level modules that write ``key`` have no parameters and read only entries of the
+    transition (no module of ``network`` writes what they read), and the other modules read
+    none of their other outputs. POMFQ's :class:`~gamfq_trl.modules.DirichletMeanAction` and
+    MFQ's aggregator pass; GAMFQ's mean action does not (it reads the learned gate, which the
+    TD loss trains through the mean action).
+
+    Example:
+        >>> from gamfq_trl.modules import MeanActionAggregator, QHead
+        >>> net = TensorDictSequential(MeanActionAggregator(group="red"),
+        ...     QHead(state_dim=6, n_actions=5, group="red", state_key=("red", "observation")))
+        >>> network_given(net, ("red", "mean_action")).in_keys
+        [('red', 'observation'), ('red', 'mean_action')]
+    """
+    key = unravel_key(key)
+    if not isinstance(network, TensorDictSequential):
+        raise ValueError(
+            f"the mean action {key} can be taken as given only in a TensorDictSequential "
+            f"network, got {type(network).__name__}"
+        )
+    children = network.module
+    mods = list(children.values()) if isinstance(children, nn.ModuleDict) else list(children)
+    outs = [{unravel_key(k) for k in m.out_keys} for m in mods]
+    skip = [i for i, o in enumerate(outs) if key in o]
+    if not skip:
+        raise ValueError(f"no top-level module of the network writes the mean action {key}")
+    written = set().union(*outs)
+    skipped_outs = set().union(*(outs[i] for i in skip)) - {key}
+    for i, m in enumerate(mods):
+        reads = {unravel_key(k) for k in m.in_keys}
+        name = type(m).__name__
+        if i in skip:
+            if any(True for _ in m.parameters()):
+                raise ValueError(
+                    f"{name} writes the mean action {key} and has parameters: the TD loss "
+                    "must train them through it, so it cannot be taken as given"
+                )
+            if reads & written:
+                raise ValueError(
+                    f"{name} writes the mean action {key} from other modules' outputs "
+                    f"{sorted(reads & written, key=str)}, so it cannot be taken as given"
+                )
+        elif reads & skipped_outs:
+            raise ValueError(
+                f"{name} reads {sorted(reads & skipped_outs, key=str)}, written beside the "
+                f"mean action {key}, so the mean action cannot be taken as given"
+            )
+    return TensorDictSequential(*[m for i, m in enumerate(mods) if i not in skip])
 
 
 class DiscountedTD0Estimator(TD0Estimator):
@@ -95,6 +153,19 @@ class MeanFieldDQNLoss(GroupLoss):
     Agents are masked with the alive mask of the step they acted in (``(group, "mask")``);
     the death transition is kept as a real terminal transition.
 
+    ``reuse_mean_action=True`` (POMFQ's default, ``algo.resample_mean_action=false``): the
+    mean action is not drawn again where the algorithm does not ask for a new one. The online
+    pass on ``s`` reads the mean action the agents acted with (``(group, "mean_action")``,
+    written by the policy and kept in the replay entry: :attr:`in_keys` lists it), as the
+    original MFQ / POMFQ code stores it with the transition; the two passes on ``s'`` (target,
+    and online for the Boltzmann / double target) share the one mean action drawn by the
+    first, as the single ``a~'`` of Eq. 17. Only the modules that write the mean action are
+    skipped (:func:`network_given`: they must have no parameters and read only the
+    transition's entries, so the result is the same algorithm); with a stochastic mean action
+    (POMFQ's ``U`` Dirichlet samples) this saves two of the three draws per mini-batch.
+    ``False`` (the default of the loss, and GAMFQ's necessity: its gate is trained through
+    the mean action) re-runs the whole network in all three passes.
+
     Gate terms (GAMFQ's hard attention, ``algo.gate``; README "GAMFQ's gate"), each returned
     as its own ``loss_*`` entry, which the training loop adds to ``loss``:
 
@@ -123,6 +194,9 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_prior_coef: weight of the KL budget on the gate (0: off).
         gate_prior: the budget's keep probability ``p`` in ``(0, 1)``.
         gate_score_coef: weight of the score-function term (0: off).
+        reuse_mean_action: read the stored acting mean action on ``s`` and draw one for
+            both passes on ``s'`` (above); raises ``ValueError`` when the network's mean
+            action cannot be taken as given (:func:`network_given`).
         group: sets the default keys to ``(group, ...)``.
 
     Example:
@@ -170,6 +244,8 @@ class MeanFieldDQNLoss(GroupLoss):
             discount: ``[*B, n, 1]`` read under ``"next"`` when present: the discount of the
                 bootstrap term (``gamma^k`` for the k-step transitions of
                 :func:`~gamfq_trl.training.nstep.n_step_transitions`); else ``gamma``.
+            mean_action: ``[*B, n, A]`` the mean action the agents acted with (read with
+                ``reuse_mean_action=True``).
         """
 
         action_value: NestedKey = ("agents", "action_value")
@@ -182,6 +258,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_log_prob: NestedKey = ("agents", "gate_log_prob")
         neighbor_mask: NestedKey = ("agents", "neighbor_mask")
         discount: NestedKey = ("agents", "discount")
+        mean_action: NestedKey = ("agents", "mean_action")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -206,6 +283,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_prior_coef: float = 0.0,
         gate_prior: float = 0.1,
         gate_score_coef: float = 0.0,
+        reuse_mean_action: bool = False,
         group: str | None = None,
     ) -> None:
         super().__init__()
@@ -235,6 +313,20 @@ class MeanFieldDQNLoss(GroupLoss):
         if group is not None:
             self._set_group_keys(group)
         self.loss_mask_key = None  # we mask explicitly with the acting step's alive mask
+        self.reuse_mean_action = bool(reuse_mean_action)
+        # (mean-action key, the network without the modules writing it): a plain tuple, so
+        # the shared sub-modules are not registered twice
+        self._given: tuple[NestedKey, TensorDictSequential] | None = None
+        if self.reuse_mean_action:
+            self._network_given_mean_action()  # fail here if it cannot be taken as given
+
+    def _network_given_mean_action(self) -> TensorDictSequential:
+        """The Q network without its mean-action modules (:func:`network_given`), for the
+        current ``mean_action`` key."""
+        key = self.tensor_keys.mean_action
+        if self._given is None or self._given[0] != key:
+            self._given = (key, network_given(self.q_network, key))
+        return self._given[1]
 
     @property
     def temperature(self) -> float:
@@ -308,14 +400,27 @@ class MeanFieldDQNLoss(GroupLoss):
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        """The keys a replay entry needs (the optional n-step ``discount`` included)."""
-        return [*super().in_keys, ("next", self.tensor_keys.discount)]
+        """The keys a replay entry needs (the optional n-step ``discount`` included, and the
+        acting ``mean_action`` with ``reuse_mean_action``)."""
+        keys = [*super().in_keys, ("next", self.tensor_keys.discount)]
+        if self.reuse_mean_action:
+            keys.append(self.tensor_keys.mean_action)
+        return keys
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Return ``{"loss", "mean_q", "target_mean"}`` (plus ``loss_gate_*`` when the gate
         terms are on) for a batch of env steps."""
-        out = self._run_network(tensordict, self.q_network_params)
+        given = None
+        if self.reuse_mean_action:
+            given = self._network_given_mean_action()
+            if tensordict.get(self.tensor_keys.mean_action, None) is None:
+                raise KeyError(
+                    f"MeanFieldDQNLoss(reuse_mean_action=True) reads the acting mean action "
+                    f"{self.tensor_keys.mean_action} from the transition; keep it in the replay "
+                    "entry (loss.in_keys lists it) or build the loss with reuse_mean_action=False"
+                )
+        out = self._run_network(tensordict, self.q_network_params, given)
         q = out.get(self.tensor_keys.action_value)
         action = tensordict.get(self.tensor_keys.action)
         chosen = q.gather(-1, action.unsqueeze(-1))  # [*B, n, 1]
@@ -324,11 +429,20 @@ class MeanFieldDQNLoss(GroupLoss):
             target_params = (
                 self.target_q_network_params if self.delay_value else self.q_network_params
             )
-            next_q_target = self._q_values(next_td, target_params)
+            next_target = self._run_network(next_td, target_params)
+            next_q_target = next_target.get(self.tensor_keys.action_value)
             if self.target == "max":
                 value = next_q_target.max(-1, keepdim=True).values
             else:
-                next_q = self._q_values(next_td, self.q_network_params)
+                if given is None:
+                    next_q = self._q_values(next_td, self.q_network_params)
+                else:  # the online pass on s' takes the target pass's draw of a~'
+                    shared = next_td.copy()
+                    key = self.tensor_keys.mean_action
+                    shared.set(key, next_target.get(key))
+                    next_q = self._run_network(shared, self.q_network_params, given).get(
+                        self.tensor_keys.action_value
+                    )
                 temperature = self.temperature if self.target == "boltzmann" else 0.0
                 probs = boltzmann_probs(next_q, temperature, relative=self.relative_temperature)
                 value = (probs * next_q_target).sum(-1, keepdim=True)
