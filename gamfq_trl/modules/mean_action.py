@@ -171,6 +171,13 @@ class DirichletMeanAction(TensorDictModule):
     ``auto_register_policy_transforms=True``) or :meth:`make_primer` added to the env. Samples come from torch's global generator, seeded by the run (the
     reference code's fixed sampler seed made POMFQ deterministic).
 
+    The ``U`` draws per agent (``U x n x A`` gamma samples) are most of POMFQ's cost, and the
+    module has no parameters, so the training loss need not run it on every pass: with
+    POMFQ's default (``algo.resample_mean_action=false``, ``MeanFieldDQNLoss``
+    ``reuse_mean_action=True``) the ``(group, "mean_action")`` written here when acting is
+    kept in the replay entry and read back for ``Q(s, a, a~)``, and the module runs once on
+    ``s'`` for both next-state passes. The module itself always samples when called.
+
     Example:
         >>> import torch
         >>> from tensordict import TensorDict
