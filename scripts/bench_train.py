@@ -5,6 +5,8 @@ averaging (MFQ), measured side by side in one run.
     python scripts/bench_train.py --steps 300 --updates 30 --threads 2
     python scripts/bench_train.py --scale           # + battle 81 v 81 (map 45), 256 v 256 (map 80)
     python scripts/bench_train.py --num-envs 4      # acting on 4 worlds per step (env.num_envs)
+    python scripts/bench_train.py --algos pomfq,pomfq:resample_mean_action=true  # any algos
+
 
 For each algorithm it times (1) acting: world steps/s of env + both groups' policies, and
 (2) learning: agent-samples/s of one mini-batch update of every group (``batch_size`` world
@@ -13,7 +15,9 @@ best of ``--repeats`` is kept. It then projects one episode's wall time with the
 (``replay_ratio * L / batch_size`` mini-batches per group for an episode of L steps) and a
 2000-episode self-play run, and prints the GAMFQ / MFQ ratios. ``--num-envs N`` steps N worlds
 together when acting (``env.num_envs``: N times the agents per policy forward); world steps/s
-then count every world's step.
+then count every world's step. ``--algos`` times other pipelines side by side (one column
+each, no ratio; ``name:option=value;option=value`` sets ``algo.option``, e.g. POMFQ with
+its old resampling loss).
 
 ``--scale`` adds larger battles (:data:`SCALE_POINTS`, fewer steps and updates per timing):
 agent-steps/s of acting (world steps x alive agents of both teams) and agent-samples/s of
@@ -53,11 +57,22 @@ SCALE_POINTS = ((81, 45), (256, 80))
 """``--scale``: (agents per team, map side) of the larger battles."""
 
 
+DEFAULT_ALGOS = ("gamfq", "mfq")
+"""What is timed without ``--algos`` (the GAMFQ / MFQ comparison)."""
+
+
+def algo_overrides(spec: str) -> list[str]:
+    """Config overrides of an ``--algos`` entry: ``name`` or ``name:option=value,...``
+    (``algo=name`` then ``algo.option=value`` for each)."""
+    name, _, opts = spec.partition(":")
+    return [f"algo={name}"] + [f"algo.{o}" for o in opts.split(",") if o]
+
+
 def build(algo: str, task: str, env_overrides: dict | None = None) -> dict:
-    """Env, agents and acting policy of ``algo`` (both groups); ``env_overrides``: extra
-    ``make_env`` options (team sizes, map size)."""
+    """Env, agents and acting policy of ``algo`` (both groups; an :func:`algo_overrides`
+    spec); ``env_overrides``: extra ``make_env`` options (team sizes, map size)."""
     torch.manual_seed(0)
-    cfg = training_config([f"algo={algo}", f"env={task}"])
+    cfg = training_config([*algo_overrides(algo), f"env={task}"])
     opts = OmegaConf.to_container(cfg.algo, resolve=True)
     opts.pop("name")
     base = make_env(
@@ -67,7 +82,7 @@ def build(algo: str, task: str, env_overrides: dict | None = None) -> dict:
         view_grid=bool(cfg.env.view_grid),
         **(env_overrides or {}),
     )
-    agents = {g: build_agent(algo, base, g, opts) for g in base.group_names}
+    agents = {g: build_agent(cfg.algo.name, base, g, opts) for g in base.group_names}
     env = TransformedEnv(base, Compose(*[p.clone() for a in agents.values() for p in a.primers]))
     policy = TensorDictSequential(*[a.policy for a in agents.values()])
     with torch.no_grad():
@@ -120,12 +135,13 @@ def measure(
     batch_size: int,
     repeats: int,
     env_overrides: dict | None = None,
+    algos: tuple[str, ...] = DEFAULT_ALGOS,
 ) -> dict[str, dict[str, float]]:
-    """Acting and update timings of GAMFQ and MFQ, interleaved, best of ``repeats``:
-    ``acting_steps_s`` (world steps/s), ``update_s`` (one mini-batch of every group) and
-    ``agents`` (mean alive agents per world step, all groups). ``env_overrides["num_envs"]``
-    worlds are stepped together; ``acting_steps_s`` counts each world's step."""
-    algos = ("gamfq", "mfq")
+    """Acting and update timings of ``algos`` (default GAMFQ and MFQ; :func:`algo_overrides`
+    specs), interleaved, best of ``repeats``: ``acting_steps_s`` (world steps/s),
+    ``update_s`` (one mini-batch of every group) and ``agents`` (mean alive agents per world
+    step, all groups). ``env_overrides["num_envs"]`` worlds are stepped together;
+    ``acting_steps_s`` counts each world's step."""
     pipes = {a: build(a, task, env_overrides) for a in algos}
     acting = dict.fromkeys(algos, float("inf"))
     update = dict.fromkeys(algos, float("inf"))
@@ -165,12 +181,23 @@ def main() -> None:
     parser.add_argument(
         "--num-envs", type=int, default=1, help="worlds stepped together when acting (env.num_envs)"
     )
+    parser.add_argument(
+        "--algos",
+        default=",".join(DEFAULT_ALGOS),
+        help="pipelines timed side by side, comma-separated; name:option=value;option=value "
+        "sets algo options (default gamfq,mfq: the GAMFQ / MFQ comparison)",
+    )
     args = parser.parse_args()
     if args.num_envs < 1:
         parser.error(f"--num-envs {args.num_envs} must be >= 1")
+    algos = tuple(a.strip().replace(";", ",") for a in args.algos.split(",") if a.strip())
+    if not algos or len(set(algos)) != len(algos):
+        parser.error(f"--algos {args.algos!r} must name distinct pipelines")
+    if args.scale and algos != DEFAULT_ALGOS:
+        parser.error("--scale compares gamfq and mfq only; leave --algos out")
     torch.set_num_threads(args.threads)
     envs = {"num_envs": args.num_envs} if args.num_envs > 1 else None
-    base = measure(args.task, args.steps, args.updates, args.batch_size, args.repeats, envs)
+    base = measure(args.task, args.steps, args.updates, args.batch_size, args.repeats, envs, algos)
     res = {}
     for a, m in base.items():
         r = {"acting_steps_s": m["acting_steps_s"]}
@@ -183,13 +210,16 @@ def main() -> None:
         f"task={args.task} batch_size={args.batch_size} replay_ratio={args.replay_ratio}"
         f" threads={args.threads} num_envs={args.num_envs}"
     )
-    print(f"{'':24s}{'gamfq':>12s}{'mfq':>12s}{'gamfq/mfq':>12s}")
     rows = [
         ("acting world steps/s", "acting_steps_s"),
         ("train agent-samples/s", "agent_samples_s"),
         ("episode s (L=500)", "episode_s_L500"),
         ("episode s (L=100)", "episode_s_L100"),
     ]
+    if algos != DEFAULT_ALGOS:
+        print_columns(res, base, rows)
+        return
+    print(f"{'':24s}{'gamfq':>12s}{'mfq':>12s}{'gamfq/mfq':>12s}")
     for label, key in rows:
         g, m = res["gamfq"][key], res["mfq"][key]
         print(f"{label:24s}{g:12.1f}{m:12.1f}{g / m:12.2f}")
@@ -198,6 +228,15 @@ def main() -> None:
         print(f"2000-episode GAMFQ self-play, all episodes L={length}: {hours:.2f} h projected")
     if args.scale and args.task == "battle":
         print_scale(base, args)
+
+
+def print_columns(res: dict, base: dict, rows: list[tuple[str, str]]) -> None:
+    """The ``--algos`` table: one column per pipeline, plus the update time per mini-batch."""
+    widths = {a: max(12, len(a) + 2) for a in res}
+    print(f"{'':24s}" + "".join(f"{a:>{widths[a]}s}" for a in res))
+    for label, key in [*rows, ("update ms (all groups)", None)]:
+        vals = [1e3 * base[a]["update_s"] if key is None else res[a][key] for a in res]
+        print(f"{label:24s}" + "".join(f"{v:{widths[a]}.1f}" for a, v in zip(res, vals)))
 
 
 def agent_step_costs(m: dict[str, float], batch_size: int, replay_ratio: float) -> dict:

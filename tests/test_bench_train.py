@@ -38,3 +38,22 @@ def test_bad_num_envs_is_one_line_error(bench, monkeypatch, capsys):
         bench.main()
     assert err.value.code == 2
     assert "--num-envs 0 must be >= 1" in capsys.readouterr().err
+
+
+def test_algos_side_by_side_with_options(bench, monkeypatch, capsys):
+    assert bench.algo_overrides("pomfq:resample_mean_action=true,dirichlet_samples=5") == [
+        "algo=pomfq",
+        "algo.resample_mean_action=true",
+        "algo.dirichlet_samples=5",
+    ]
+    old = "pomfq:resample_mean_action=true"
+    monkeypatch.setattr(bench, "time_acting", lambda p, steps: 1.0)
+    tiny = {"map_size": 16, "n_red": 3, "n_blue": 3}
+    res = bench.measure("battle", 4, 1, 8, 1, tiny, algos=("pomfq", old))
+    assert set(res) == {"pomfq", old} and all(m["update_s"] > 0 for m in res.values())
+    monkeypatch.setattr(bench, "measure", lambda *a: res)
+    monkeypatch.setattr("sys.argv", ["bench_train.py", "--algos", f"pomfq,{old}"])
+    bench.main()
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].split() == ["pomfq", old]
+    assert out[-1].startswith("update ms (all groups)") and len(out[-1].split()) == 6
