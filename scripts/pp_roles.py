@@ -14,7 +14,8 @@ round-robin (``faceoffs/*.json``, written by ``scripts/reproduce.py evaluate``) 
   alive at the end.
 
 Per variant (the run folder above ``s<seed>``) it gives the mean over seeds of the per-run
-means and a 95% interval over seeds (t interval on the seed means; none with one seed).
+means and a 95% interval over seeds (t interval on the seed means, clipped to the value's
+range; none with one seed).
 Writes ``pp_roles.md`` and ``pp_roles.json`` into ``--out`` (default: the task folder).
 """
 
@@ -61,12 +62,14 @@ def role_records(faceoff: dict[str, Any]) -> list[tuple[str, str, dict[str, floa
     return out
 
 
-def _mean_interval(values: list[float]) -> dict[str, float | None]:
+def _mean_interval(values: list[float], upper: float = math.inf) -> dict[str, float | None]:
+    """Mean and 95% t interval over seeds, clipped to the value's range ``[0, upper]``."""
     mean = statistics.fmean(values)
     if len(values) < 2:
         return {"mean": mean, "low": None, "high": None, "seeds": len(values)}
     half = _T95.get(len(values) - 1, 1.96) * statistics.stdev(values) / math.sqrt(len(values))
-    return {"mean": mean, "low": mean - half, "high": mean + half, "seeds": len(values)}
+    low, high = max(0.0, mean - half), min(upper, mean + half)
+    return {"mean": mean, "low": low, "high": high, "seeds": len(values)}
 
 
 def role_table(faceoffs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -92,8 +95,8 @@ def role_table(faceoffs: list[dict[str, Any]]) -> dict[str, Any]:
             have = [runs[n][role] for n in names if role in runs[n]]
             if have:
                 variants[variant][role] = {
-                    key: _mean_interval([h[key] for h in have])
-                    for key in ("length", "prey_fraction")
+                    "length": _mean_interval([h["length"] for h in have]),
+                    "prey_fraction": _mean_interval([h["prey_fraction"] for h in have], 1.0),
                 }
     return {"runs": runs, "variants": variants}
 

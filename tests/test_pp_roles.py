@@ -59,6 +59,11 @@ def test_variant_interval_is_over_seeds(roles):
     assert v["mean"] == pytest.approx(12.0) and v["seeds"] == 2
     # t(1) = 12.706, sd = 2.83, se = 2.0
     assert v["high"] - v["mean"] == pytest.approx(12.706 * 2.0, rel=1e-3)
+    # a fraction's interval is clipped to [0, 1]: prey left 0.0 and 0.1 give 0.05 +- 0.64
+    fs[1]["records"][0]["side2_survivors"] = 2
+    frac = roles.role_table(fs)["variants"]["a"]["predator"]["prey_fraction"]
+    assert frac["mean"] == pytest.approx(0.05)
+    assert frac["low"] == 0.0 and frac["high"] == pytest.approx(0.05 + 12.706 * 0.05, rel=1e-3)
     one = roles.role_table(fs[:1])["variants"]["a"]["predator"]["length"]
     assert one["low"] is None and one["seeds"] == 1
 
