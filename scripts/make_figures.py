@@ -446,8 +446,13 @@ def _gate_curve_panel(ax: Any, reports: dict[str, dict[int, dict[str, Any]]], co
         label = f"{display(v)} ({len(curves)} of {len(seeds)} seeds)"
         ax.plot(x, y, "o-", color=colors[v], lw=2, ms=3.5, label=label)
     ax.set_xlabel("training episode (bin centre)")
-    ax.set_ylabel("keep fraction of the gate (both groups)")
-    ax.set_title("over training", fontsize=9.5)
+    _finish_keep_axis(ax, "keep fraction of the gate (both groups)", "over training")
+
+
+def _finish_keep_axis(ax: Any, ylabel: str, title: str) -> None:
+    """Labels, the [0, 1] keep-probability range, grid and legend of a gate panel."""
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9.5)
     ax.set_ylim(-0.03, 1.03)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7.5, loc="center right", framealpha=0.9)
@@ -472,11 +477,7 @@ def _gate_distance_panel(
         ax.plot(ds, y, "o-", color=colors[v], lw=2, ms=4, label=label)
     ax.set_xlabel("neighbour distance (grid cells, |dx|+|dy|)")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_ylabel("mean keep probability")
-    ax.set_title(f"by neighbour distance ({note})", fontsize=9.5)
-    ax.set_ylim(-0.03, 1.03)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7.5, loc="center right", framealpha=0.9)
+    _finish_keep_axis(ax, "mean keep probability", f"by neighbour distance ({note})")
 
 
 def _gate_contact_panel(
