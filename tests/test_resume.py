@@ -193,6 +193,23 @@ def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["last.prev.pt", "last.pt"]
 
 
+def test_torch_zip_writer_failure_is_a_checkpoint_write_error(tmp_path, monkeypatch):
+    """A full disk inside torch's zip writer surfaces as a RuntimeError, not an OSError (seen
+    on a CI machine: "[enforce fail at inline_container.cc:672] . unexpected pos ...")."""
+    path = tmp_path / "last.pt"
+    write_atomic({"a": 1}, path)
+
+    def fail(obj, f, *args, **kwargs):
+        f.write(b"partial")
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 290 vs 2")
+
+    monkeypatch.setattr(torch, "save", fail)
+    with pytest.raises(CheckpointWriteError, match="unexpected pos 290 vs 2.*previous checkpoint"):
+        write_atomic({"a": 2}, path)
+    monkeypatch.undo()
+    assert torch.load(path)["a"] == 1 and not list(tmp_path.glob("*.tmp"))
+
+
 def test_full_disk_during_training_stops_with_the_last_checkpoint_loadable(tmp_path, monkeypatch):
     enospc_after(monkeypatch, 2)  # checkpoints after episodes 1 and 2 are written, then none
     with pytest.raises(CheckpointWriteError, match="could not write checkpoint .*last.pt"):
@@ -317,3 +334,32 @@ def test_checkpoints_from_before_the_modules_were_named_still_load():
     old_policy = positional(policy, {**renames, "module.selector.": "module.1."})
     assert "module.0.module.0.module.mlp.0.weight" in old_policy
     assert list(named_keys(old_policy, policy)) == list(policy)
+
+
+def test_saved_replay_buffer_holds_only_its_filled_rows(tmp_path):
+    """A buffer 10% full saves ~10% of its capacity, and loads back to the same rows and the
+    same samples (the unfilled rows are never sampled)."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from gamfq_trl.training.run_state import compact_buffer_state, expand_buffer_state
+
+    def buffer():
+        return TensorDictReplayBuffer(storage=LazyTensorStorage(1000), batch_size=8)
+
+    full = buffer()
+    full.extend(TensorDict({"obs": torch.randn(100, 64), "n": {"a": torch.randn(100, 3)}}, [100]))
+    torch.save(full.state_dict(), tmp_path / "full.pt")
+    torch.save(compact_buffer_state(full.state_dict()), tmp_path / "compact.pt")
+    assert (tmp_path / "compact.pt").stat().st_size < 0.15 * (tmp_path / "full.pt").stat().st_size
+    restored = buffer()
+    restored.load_state_dict(expand_buffer_state(torch.load(tmp_path / "compact.pt")))
+    assert len(restored) == 100 and restored.storage._storage.shape == (1000,)
+    assert (restored.storage._storage[:100] == full.storage._storage[:100]).all()
+    torch.manual_seed(3)
+    a = full.sample()
+    torch.manual_seed(3)
+    b = restored.sample()
+    assert (a == b).all()
+    restored.extend(TensorDict({"obs": torch.ones(5, 64), "n": {"a": torch.ones(5, 3)}}, [5]))
+    assert len(restored) == 105 and (restored.storage._storage["obs"][100:105] == 1).all()

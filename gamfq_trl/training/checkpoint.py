@@ -96,13 +96,13 @@ def write_atomic(obj: Any, path: Path, keep_previous: bool = False) -> None:
             _keep_previous(path)
         os.replace(tmp, path)
         _fsync_dir(path.parent)
-    except OSError as err:
+    except (OSError, RuntimeError) as err:
+        # torch's zip writer reports a full disk as a RuntimeError ("unexpected pos ...")
         tmp.unlink(missing_ok=True)
-        raise CheckpointWriteError(
-            err.errno,
-            f"could not write checkpoint {path} ({err.strerror or err}); "
-            "the previous checkpoint is kept",
-        ) from err
+        reason = getattr(err, "strerror", None) or str(err).strip().splitlines()[0]
+        message = f"could not write checkpoint {path} ({reason}); the previous checkpoint is kept"
+        code = getattr(err, "errno", None)
+        raise (CheckpointWriteError(code, message) if code else CheckpointWriteError(message)) from err
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

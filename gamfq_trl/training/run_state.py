@@ -60,7 +60,7 @@ def capture_run_state(
         "buffers": None,
     }
     if with_buffers:
-        state["buffers"] = {g: b.state_dict() for g, b in buffers.items()}
+        state["buffers"] = {g: compact_buffer_state(b.state_dict()) for g, b in buffers.items()}
     if pool is not None:
         state["pool"] = {"rng": pool.rng.getstate(), "opponent": pool.opponent}
     return state
@@ -89,11 +89,45 @@ def restore_run_state(
         p.frozen.load_state_dict(named_keys(state["acting"][g]["frozen"], p.frozen.state_dict()))
     if state["buffers"] is not None:
         for g, b in buffers.items():  # checkpoints load on the CPU: back to the storage device
-            b.load_state_dict(_to_device(state["buffers"][g], b.storage.device))
+            sd = expand_buffer_state(state["buffers"][g])
+            b.load_state_dict(_to_device(sd, b.storage.device))
     if pool is not None and "pool" in state:
         pool.rng.setstate(state["pool"]["rng"])
         pool.opponent = state["pool"]["opponent"]
     return state["loop"]
+
+
+def compact_buffer_state(state: dict[str, Any]) -> dict[str, Any]:
+    """A replay buffer's state dict with only its filled rows.
+
+    ``LazyTensorStorage`` allocates its whole capacity at the first write and its state dict
+    holds all of it, so a run saved after a few episodes wrote ~300 MB of zeros (and filled a
+    CI disk). The rows past ``_len`` are never sampled, so dropping them changes nothing;
+    :func:`expand_buffer_state` puts zero rows back before loading. The slices are cloned
+    because ``torch.save`` of a view writes the view's whole underlying storage."""
+    storage = state.get("_storage", {})
+    rows, length = storage.get("_storage"), storage.get("_len", 0)
+    if not isinstance(rows, dict) or not rows:
+        return state
+    for key, value in rows.items():
+        if isinstance(value, torch.Tensor) and value.shape[:1] != (length,):
+            rows[key] = value[:length].clone()
+    return state
+
+
+def expand_buffer_state(state: dict[str, Any]) -> dict[str, Any]:
+    """Undo :func:`compact_buffer_state`: pad every storage column with zero rows back to the
+    capacity its TensorDict metadata records (full-size state dicts pass unchanged)."""
+    rows = state.get("_storage", {}).get("_storage")
+    metadata = getattr(rows, "_metadata", None)
+    if not isinstance(rows, dict) or not metadata or "" not in metadata:
+        return state
+    capacity = int(metadata[""]["batch_size"][0])
+    for key, value in rows.items():
+        if isinstance(value, torch.Tensor) and value.shape[0] < capacity:
+            pad = value.new_zeros((capacity - value.shape[0], *value.shape[1:]))
+            rows[key] = torch.cat([value, pad])
+    return state
 
 
 def _to_device(obj: Any, device: Any) -> Any:
