@@ -102,7 +102,9 @@ def write_atomic(obj: Any, path: Path, keep_previous: bool = False) -> None:
         reason = getattr(err, "strerror", None) or str(err).strip().splitlines()[0]
         message = f"could not write checkpoint {path} ({reason}); the previous checkpoint is kept"
         code = getattr(err, "errno", None)
-        raise (CheckpointWriteError(code, message) if code else CheckpointWriteError(message)) from err
+        raise (
+            CheckpointWriteError(code, message) if code else CheckpointWriteError(message)
+        ) from err
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
