@@ -130,6 +130,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         s.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
         s.add_argument("--extra", nargs="*", default=[], help="overrides added to every run")
         s.add_argument("--dry-run", action="store_true", help="print the plan only")
+        s.add_argument(
+            "--keep-last",
+            action="store_true",
+            help="keep last.pt (replay buffers, GBs) of finished runs, to extend them later",
+        )
     e = sub.add_parser("evaluate", help="score the finished runs of a task")
     e.add_argument("--task", required=True)
     e.add_argument("--study", default="main", help="main | radius")
@@ -296,6 +301,19 @@ def hydra_commands(
     return cmds
 
 
+def prune_finished(runs: list[Run], root: Path) -> None:
+    """Delete ``last.pt`` of the finished runs (``final.pt`` written): it holds the replay
+    buffers, 1-2.5 GB per run on these tasks, which 16 runs of a study cannot afford; nothing
+    of the study reads it (``final.pt`` has the networks, the episode log the curves). Keep
+    it with ``--keep-last`` to extend a run later with ``train.resume``."""
+    for r in runs:
+        last = r.dir(root) / "checkpoints" / "last.pt"
+        if r.status(root) == "done" and last.is_file():
+            size = last.stat().st_size
+            last.unlink()
+            print(f"  removed {last} ({size / 2**30:.1f} GiB; the run is finished)")
+
+
 def _env() -> dict[str, str]:
     """The subprocess environment: this checkout first on PYTHONPATH (submitit jobs too)."""
     env = dict(os.environ)
@@ -339,6 +357,8 @@ def train_command(args: argparse.Namespace) -> int:
         for c in cmds:
             if subprocess.run(c, cwd=ROOT, env=_env()).returncode != 0:
                 failed.append(f"exit != 0: {' '.join(c[1:])}")
+    if not args.keep_last:
+        prune_finished(runs, root)
     left = [r for r in runs if r.status(root) != "done"]
     print(f"finished {len(runs) - len(left)}/{len(runs)} runs of this chunk")
     for f in failed:

@@ -154,6 +154,7 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     argv += ["--episodes", "2", "--root", str(root), "--extra", *TINY_EXTRA]
     assert rep.main(argv) == 0
     final = root / "main" / "battle" / "gamfq" / "s0" / "checkpoints" / "final.pt"
+    assert not (final.parent / "last.pt").exists()  # pruned: finished runs need no buffers
     stamp = final.stat().st_mtime_ns
     assert rep.main(argv) == 0  # a rerun trains nothing
     assert "2 finished (skipped)" in capsys.readouterr().out and final.stat().st_mtime_ns == stamp
@@ -191,3 +192,15 @@ def test_submitit_local_launcher_trains_then_skips(tmp_path, capsys):
     assert rep.main(argv) == 0
     out = capsys.readouterr().out
     assert "2 finished (skipped)" in out and "$ python" not in out
+
+
+def test_prune_finished_drops_last_pt_of_finished_runs_only(tmp_path, capsys):
+    runs = _plan(["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0"])
+    _fake(runs[0], tmp_path, "final.pt", "last.pt")
+    _fake(runs[1], tmp_path, "last.pt")  # cut: needs last.pt to resume
+    rep.prune_finished(runs, tmp_path)
+    assert not (runs[0].dir(tmp_path) / "checkpoints" / "last.pt").exists()
+    assert (runs[0].dir(tmp_path) / "checkpoints" / "final.pt").exists()
+    assert (runs[1].dir(tmp_path) / "checkpoints" / "last.pt").exists()
+    assert "removed" in capsys.readouterr().out
+    assert rep.parse_args(["train", "--task", "battle", "--keep-last"]).keep_last
