@@ -54,6 +54,10 @@ RADIUS_ALGOS = ("gamfq", "mfq")
 RADII = (2, 4, 6, 8)
 LAUNCHERS = ("local", "joblib", "submitit_local", "slurm")
 FIXED = ("scripted", "random", "chaser")
+# the radius every group of a task has when env.radius is null (envs/tasks.py): a radius run
+# at that R trains the main study's config, so it reuses the main run (predator-prey's
+# default differs per group, 7 and 6, so no radius run equals it)
+DEFAULT_RADIUS = {"battle": 6, "battle_gathering": 6}
 # every run: no wandb, one torch thread, no in-training evaluation (the face-offs after
 # training score the runs); ablate.train_run adds the same three
 COMMON = ["logger=none", "train.threads=1", "train.eval_every=0"]
@@ -232,6 +236,27 @@ def check_overrides(runs: list[Run], extra: list[str]) -> None:
             raise InputError(f"{run.variant}: {problem}")
 
 
+def main_study_twin(run: Run) -> Run | None:
+    """The main-study run with the same config as radius run ``run`` (R = the task's default
+    for every group), or None."""
+    if run.study != "radius" or run.radius != DEFAULT_RADIUS.get(run.task):
+        return None
+    return Run("main", run.task, run.algo, run.seed)
+
+
+def link_main_study_twins(runs: list[Run], root: Path, dry_run: bool) -> None:
+    """Point each radius run at the task's default R to its finished main-study twin (a
+    relative symlink) instead of training the same config again."""
+    for r in runs:
+        twin = main_study_twin(r)
+        if twin is None or r.dir(root).exists() or twin.status(root) != "done":
+            continue
+        print(f"  reuse {twin.dir(root)} as {r.variant} seed {r.seed} (same config)")
+        if not dry_run:
+            r.dir(root).parent.mkdir(parents=True, exist_ok=True)
+            r.dir(root).symlink_to(os.path.relpath(twin.dir(root), r.dir(root).parent))
+
+
 def print_plan(runs: list[Run], root: Path, header: str) -> dict[str, list[Run]]:
     """Print one line per run (done / resume / train) and return the runs by status."""
     by: dict[str, list[Run]] = {"done": [], "resume": [], "train": []}
@@ -327,6 +352,7 @@ def train_command(args: argparse.Namespace) -> int:
     root = Path(args.root)
     extra = run_extra(args)
     check_overrides(runs, extra)
+    link_main_study_twins(runs, root, args.dry_run)
     by = print_plan(
         runs,
         root,

@@ -204,3 +204,19 @@ def test_prune_finished_drops_last_pt_of_finished_runs_only(tmp_path, capsys):
     assert (runs[1].dir(tmp_path) / "checkpoints" / "last.pt").exists()
     assert "removed" in capsys.readouterr().out
     assert rep.parse_args(["train", "--task", "battle", "--keep-last"]).keep_last
+
+
+def test_radius_runs_at_the_default_radius_reuse_the_finished_main_run(tmp_path, capsys):
+    twin = rep.Run("main", "battle", "gamfq", 0)
+    _fake(twin, tmp_path, "final.pt")
+    runs = _plan(["radius", "--task", "battle", "--algos", "gamfq", "--seeds", "0", "1"])
+    rep.link_main_study_twins(runs, tmp_path, dry_run=True)
+    assert not (tmp_path / "radius").exists()  # a dry run touches nothing
+    rep.link_main_study_twins(runs, tmp_path, dry_run=False)
+    r6 = next(r for r in runs if r.radius == 6 and r.seed == 0)
+    assert r6.dir(tmp_path).is_symlink() and r6.status(tmp_path) == "done"
+    assert r6.dir(tmp_path).resolve() == twin.dir(tmp_path).resolve()
+    others = [r for r in runs if r is not r6]
+    assert all(not r.dir(tmp_path).exists() for r in others)  # seed 1 has no finished twin
+    pp = _plan(["radius", "--task", "predator_prey", "--algos", "gamfq", "--seeds", "0"])
+    assert all(rep.main_study_twin(r) is None for r in pp)  # its default R differs per group
