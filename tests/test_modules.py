@@ -396,3 +396,122 @@ def test_mean_action_real_slots_equal_dense_formula():
         (grad,) = torch.autograd.grad((out * w).sum(), gate)
         (grad_dense,) = torch.autograd.grad((dense * w).sum(), gate)
         assert torch.equal(grad[mask], grad_dense[mask])
+
+
+def _dense_gat_forward(
+    self, message: torch.Tensor, index: torch.Tensor, mask: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The GAT layer as it was before the real-pairs version: scores and softmax over the
+    dense ``[*B, n, K+1, h]`` slots (slot 0 the agent itself), masked slots at ``-inf``."""
+    import torch.nn.functional as F
+
+    from gamfq_trl.modules._utils import gather_neighbors
+
+    wm = self.proj(message)
+    lead, hidden = wm.shape[:-1], wm.shape[-1]
+    wm_heads = wm.reshape(*lead, self.heads, self.head_dim)
+    s_self = (wm_heads * self.att_self).sum(-1)
+    s_other = (wm_heads * self.att_other).sum(-1)
+    other = torch.cat([s_other.unsqueeze(-2), gather_neighbors(s_other, index)], dim=-2)
+    scores = F.leaky_relu(s_self.unsqueeze(-2) + other, self.negative_slope)
+    valid = torch.cat([torch.ones_like(mask[..., :1]), mask], dim=-1)
+    alpha = torch.softmax(scores.masked_fill(~valid.unsqueeze(-1), float("-inf")), dim=-2)
+    neigh = gather_neighbors(wm_heads.reshape(*lead, hidden), index)
+    neigh = neigh.reshape(*index.shape, self.heads, self.head_dim)  # [*B, n, K, h, d]
+    weighted = alpha[..., :1, :].transpose(-1, -2) * wm_heads
+    weighted = weighted + (alpha[..., 1:, :].unsqueeze(-1) * neigh).sum(-3)
+    return F.elu(weighted).reshape(*lead, -1), alpha.mean(-1)
+
+
+@pytest.mark.parametrize(
+    ("dtype", "scale"), [(torch.float32, 1.0), (torch.float64, 1.0), (torch.float64, 30.0)]
+)
+def test_gat_real_pairs_equal_dense_softmax(dtype, scale):
+    """The GAT's softmax and weighted sum over the real pairs only equal the dense
+    formulation (outputs, head-averaged weights, and gradients of the messages and every
+    parameter): to rounding in float32 (the sums run in another order), to 1e-12 in float64,
+    also with scores of ~100 (exp overflows without the per-agent max shift; in float32 the
+    saturated softmax leaves ``att_self``'s gradient to rounding in both versions). An agent
+    without neighbours is included."""
+    import types
+
+    gen = torch.Generator().manual_seed(5)
+    torch.manual_seed(5)
+    gat = GATScheduler(8, 8, heads=2, group=G).to(dtype)
+    with torch.no_grad():
+        gat.module.att_self.mul_(scale)
+    dense = GATScheduler(8, 8, heads=2, group=G).to(dtype)
+    dense.load_state_dict(gat.state_dict())
+    dense.module.forward = types.MethodType(_dense_gat_forward, dense.module)
+    msg = torch.randn(B, N, 8, generator=gen, dtype=dtype)
+    index = torch.randint(N, (B, N, K), generator=gen)
+    mask = torch.rand(B, N, K, generator=gen) < 0.5
+    mask[0, 0] = False  # an agent without neighbours
+    tol = {"rtol": 1e-5, "atol": 1e-6} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 0}
+    results = []
+    for mod in (gat, dense):
+        m = msg.clone().requires_grad_()
+        td = TensorDict({G: {"message": m, "neighbor_index": index, "neighbor_mask": mask}}, [B])
+        out = mod(td)
+        feat, weight = out[G, "node_feature"], out[G, "gat_weight"]
+        w = torch.linspace(-1, 1, feat.numel(), dtype=dtype).reshape(feat.shape)
+        grads = torch.autograd.grad((feat * w).sum(), [m, *mod.parameters()])
+        results.append((feat, weight, grads))
+    (feat, weight, grads), (feat_d, weight_d, grads_d) = results
+    assert torch.isfinite(feat).all()
+    torch.testing.assert_close(feat, feat_d, **tol)
+    torch.testing.assert_close(weight, weight_d, **tol)
+    assert torch.equal(weight[..., 1:] == 0, ~mask) and bool((weight[0, 0, 0] == 1).all())
+    # each gradient to rounding of its largest entry; one that vanishes in exact arithmetic
+    # (att_self's, where the softmax saturates) to rounding of the largest overall
+    top = max(g.abs().max() for g in grads_d)
+    for g, g_d in zip(grads, grads_d, strict=True):
+        assert (g - g_d).abs().max() <= tol["rtol"] * torch.maximum(g_d.abs().max(), 1e-4 * top)
+
+
+@pytest.mark.parametrize("estimator", ["straight_through", "score_function"])
+def test_loss_with_real_pairs_gat_matches_dense_gat(estimator):
+    """The mean-field DQN loss of a GAMFQ network (gate terms on) with the real-pairs GAT
+    against the same network with the dense GAT, same batch and same random draws: the loss
+    terms agree to 1e-6 relative and every parameter gradient to 1e-6 of its largest entry
+    (float32)."""
+    import types
+
+    from gamfq_trl.objectives import MeanFieldDQNLoss
+
+    td = make_td()
+    nxt = make_td(1)
+    nxt[G, "reward"] = torch.randn(B, N, 1)
+    nxt[G, "terminated"] = torch.zeros(B, N, 1, dtype=torch.bool)
+    td[G, "action"] = torch.randint(A, (B, N))
+    td["next"] = nxt
+    results = []
+    for dense in (False, True):
+        torch.manual_seed(0)
+        net = gamfq_net()
+        net.module[4] = HardAttention(16, 16, group=G, estimator=estimator)
+        if dense:
+            gat = net.module[3].module
+            gat.forward = types.MethodType(_dense_gat_forward, gat)
+        loss = MeanFieldDQNLoss(
+            net,
+            group=G,
+            gate_prior_coef=0.1,
+            gate_score_coef=1.0 if estimator == "score_function" else 0.0,
+        )
+        torch.manual_seed(1)
+        terms = loss(td.clone())
+        total = sum(v for k, v in terms.items() if k.startswith("loss"))
+        total.backward()
+        grads = {k: v.grad for k, v in loss.q_network_params.items(True, True)}
+        results.append((terms, grads))
+    (terms, grads), (terms_d, grads_d) = results
+    for key in sorted(terms_d.keys()):  # a TensorDict iterates over its batch dim
+        torch.testing.assert_close(terms[key], terms_d[key], rtol=1e-6, atol=1e-7, msg=key)
+    assert grads.keys() == grads_d.keys()
+    # each gradient to 1e-6 of its largest entry; one that vanishes in exact arithmetic
+    # (att_self, when no score is clipped by the LeakyReLU) to 1e-10 of the largest overall
+    top = max(g.abs().max() for g in grads_d.values())
+    for key, g_d in grads_d.items():
+        err = (grads[key] - g_d).abs().max()
+        assert err <= 1e-6 * torch.maximum(g_d.abs().max(), 1e-4 * top), (key, err)

@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 
-from gamfq_trl.modules._utils import gather_neighbors, neighbor_pairs
+from gamfq_trl.modules._utils import neighbor_pairs
 
 
 class _GATLayer(nn.Module):
@@ -37,28 +37,32 @@ class _GATLayer(nn.Module):
         # scalars, so the scores gather a_other . W m, and only the weighted sum gathers W m
         s_self = (wm_heads * self.att_self).sum(-1)  # [*B, n, h]
         s_other = (wm_heads * self.att_other).sum(-1)
-        # scores are small ([*B, n, K+1, h]): computed densely, slot 0 is the agent itself
-        # (N_j U {j}, Eq. 13), then its K neighbour slots
+        # the scores, the softmax over N_j U {j} (Eq. 13) and the weighted sum run on the
+        # agent's own slot and its real neighbour pairs only (on battle 30-60% of the K slots
+        # hold a teammate within R), not on dense [*B, n, K+1, h] slots
         nb = neighbor_pairs(index, mask, wm.shape[-2])  # memoised for the whole network pass
-        neigh_scores = gather_neighbors(s_other, index, flat_index=nb.flat_index)
-        other = torch.cat([s_other.unsqueeze(-2), neigh_scores], dim=-2)
-        scores = F.leaky_relu(s_self.unsqueeze(-2) + other, self.negative_slope)
-        valid = torch.cat([torch.ones_like(mask[..., :1]), mask], dim=-1)  # [*B, n, K+1]
-        scores = scores.masked_fill(~valid.unsqueeze(-1), float("-inf"))
-        alpha = torch.softmax(scores, dim=-2)  # over the K+1 slots, [*B, n, K+1, h]
-        weighted = alpha[..., :1, :].transpose(-1, -2) * wm_heads  # [*B, n, h, d]
-        # the weighted sum of neighbour features, only over the real slots (30-60% of K on
-        # battle): gather, scale and add back per agent
+        heads = self.heads
+        s_self, s_other = s_self.reshape(-1, heads), s_other.reshape(-1, heads)  # [N, h]
+        own = F.leaky_relu(s_self + s_other, self.negative_slope)  # [N, h]
+        pair = s_self.index_select(0, nb.rows) + s_other.index_select(0, nb.source)
+        pair = F.leaky_relu(pair, self.negative_slope, inplace=True)  # [P, h]
+        rows_h = nb.rows.unsqueeze(-1).expand(-1, heads)
+        with torch.no_grad():  # a per-agent shift: the softmax and its gradient ignore it
+            top = own.scatter_reduce(0, rows_h, pair, "amax")
+        e_own = (own - top).exp()
+        e_pair = (pair - top.index_select(0, nb.rows)).exp()
+        total = e_own.index_add(0, nb.rows, e_pair)
+        a_own = e_own / total  # [N, h]
+        a_pair = e_pair / total.index_select(0, nb.rows)  # [P, h]
+        weighted = a_own.unsqueeze(-1) * wm_heads.reshape(-1, heads, self.head_dim)
         neigh = wm.reshape(-1, hidden).index_select(0, nb.source)
-        neigh = neigh.reshape(-1, self.heads, self.head_dim)
-        # slot k of agent r is row r (K + 1) + 1 + k = pair id + r + 1 of alpha's [*, h] rows
-        # (read in place: the slice alpha[..., 1:, :] would be copied to be flattened)
-        a = alpha.reshape(-1, self.heads).index_select(0, nb.pairs + nb.rows + 1)  # [P, h]
-        contrib = (a.unsqueeze(-1) * neigh).reshape(-1, hidden)
-        summed = wm.new_zeros(wm[..., 0].numel(), hidden).index_add(0, nb.rows, contrib)
-        weighted = weighted + summed.reshape(*lead, self.heads, self.head_dim)
-        out = F.elu(weighted)  # Eq. 14
-        return out.reshape(*lead, -1), alpha.mean(-1)
+        contrib = a_pair.unsqueeze(-1) * neigh.reshape(-1, heads, self.head_dim)
+        out = F.elu(weighted.index_add(0, nb.rows, contrib))  # Eq. 14
+        # head-averaged weights in the [*B, n, K+1] slot layout (0 at the masked slots)
+        k = index.shape[-1]
+        neigh_weight = wm.new_zeros(mask.numel()).index_copy(0, nb.pairs, a_pair.mean(-1))
+        weight = torch.cat([a_own.mean(-1, keepdim=True), neigh_weight.reshape(-1, k)], dim=-1)
+        return out.reshape(*lead, -1), weight.reshape(*lead, k + 1)
 
 
 class GATScheduler(TensorDictModule):
