@@ -469,12 +469,23 @@ def test_gat_real_pairs_equal_dense_softmax(dtype, scale):
         assert (g - g_d).abs().max() <= tol["rtol"] * torch.maximum(g_d.abs().max(), 1e-4 * top)
 
 
+def _reference_pair_logit_diff(self, feature: torch.Tensor, pairs) -> torch.Tensor:
+    """The hard attention's logit difference as it was computed before
+    ``pair_logit_diff``: both output units of :meth:`pair_logits` on the real pairs."""
+    logits = self.pair_logits(feature, None, pairs)
+    return logits[:, 1] - logits[:, 0]
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("estimator", ["straight_through", "score_function"])
-def test_loss_with_real_pairs_gat_matches_dense_gat(estimator):
-    """The mean-field DQN loss of a GAMFQ network (gate terms on) with the real-pairs GAT
-    against the same network with the dense GAT, same batch and same random draws: the loss
-    terms agree to 1e-6 relative and every parameter gradient to 1e-6 of its largest entry
-    (float32)."""
+def test_loss_matches_reference_gat_and_attention(estimator, dtype):
+    """The mean-field DQN loss of a GAMFQ network (gate terms on) against the same network
+    with the reference GAT (dense softmax) and hard attention (both logits, then their
+    difference), same batch and same random draws. Float32: the loss terms agree to 1e-6
+    relative, every parameter gradient to 1e-5 of its largest entry (the score-function
+    and softmax gradients are sums with cancellation, summed in another order), or 1e-8 of
+    the largest gradient for one that is zero in exact arithmetic (att_self's, when no
+    score is clipped by the LeakyReLU). Float64: the same to 1e-12 and 1e-11."""
     import types
 
     from gamfq_trl.objectives import MeanFieldDQNLoss
@@ -485,14 +496,17 @@ def test_loss_with_real_pairs_gat_matches_dense_gat(estimator):
     nxt[G, "terminated"] = torch.zeros(B, N, 1, dtype=torch.bool)
     td[G, "action"] = torch.randint(A, (B, N))
     td["next"] = nxt
+    td = td.apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
     results = []
-    for dense in (False, True):
+    for reference in (False, True):
         torch.manual_seed(0)
         net = gamfq_net()
         net.module[4] = HardAttention(16, 16, group=G, estimator=estimator)
-        if dense:
-            gat = net.module[3].module
+        net = net.to(dtype)
+        if reference:
+            gat, att = net.module[3].module, net.module[4].module
             gat.forward = types.MethodType(_dense_gat_forward, gat)
+            att.pair_logit_diff = types.MethodType(_reference_pair_logit_diff, att)
         loss = MeanFieldDQNLoss(
             net,
             group=G,
@@ -505,13 +519,12 @@ def test_loss_with_real_pairs_gat_matches_dense_gat(estimator):
         total.backward()
         grads = {k: v.grad for k, v in loss.q_network_params.items(True, True)}
         results.append((terms, grads))
-    (terms, grads), (terms_d, grads_d) = results
-    for key in sorted(terms_d.keys()):  # a TensorDict iterates over its batch dim
-        torch.testing.assert_close(terms[key], terms_d[key], rtol=1e-6, atol=1e-7, msg=key)
-    assert grads.keys() == grads_d.keys()
-    # each gradient to 1e-6 of its largest entry; one that vanishes in exact arithmetic
-    # (att_self, when no score is clipped by the LeakyReLU) to 1e-10 of the largest overall
-    top = max(g.abs().max() for g in grads_d.values())
-    for key, g_d in grads_d.items():
-        err = (grads[key] - g_d).abs().max()
-        assert err <= 1e-6 * torch.maximum(g_d.abs().max(), 1e-4 * top), (key, err)
+    (terms, grads), (terms_r, grads_r) = results
+    rtol, gtol = (1e-6, 1e-5) if dtype == torch.float32 else (1e-12, 1e-11)
+    for key in sorted(terms_r.keys()):  # a TensorDict iterates over its batch dim
+        torch.testing.assert_close(terms[key], terms_r[key], rtol=rtol, atol=rtol, msg=key)
+    assert grads.keys() == grads_r.keys()
+    top = max(g.abs().max() for g in grads_r.values())
+    for key, g_r in grads_r.items():
+        err = (grads[key] - g_r).abs().max()
+        assert err <= gtol * torch.maximum(g_r.abs().max(), 1e-3 * top), (key, err)

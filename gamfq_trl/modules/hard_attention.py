@@ -97,6 +97,31 @@ class _HardAttentionNet(nn.Module):
         centred = own.add_(other).addcmul_(mean, w_sum, value=-1.0)
         return self.mlp[2](torch.addcmul(bias, centred, inv_std).relu_())
 
+    def pair_logit_diff(self, feature: torch.Tensor, pairs: NeighborPairs) -> torch.Tensor:
+        """The keep minus drop logit of :meth:`pair_logits` on the real pairs, ``[P]``, in
+        fewer passes over the pairs (the same function, other rounding): each agent's
+        projections are centred by its half of the pair mean before they are gathered (the
+        pair mean is the sum of the two halves), and the two output units are one
+        difference vector (``l_1 - l_0 = h . (w_1 - w_0) + b_1 - b_0``)."""
+        d = feature.shape[-1]
+        first, last = self.mlp[0], self.mlp[2]
+        w = first.weight * self.norm.weight  # fold the LN gain into the linear layer
+        bias = first.bias + first.weight @ self.norm.bias
+        w_sum = w.sum(-1)  # the projection of the pair mean
+        flat = feature.reshape(-1, d)
+        # per-agent halves of the pair's LayerNorm statistics: sum x / 2D and sum x^2 / 2D
+        stats = torch.stack([flat.sum(-1), flat.pow(2).sum(-1)], dim=-1) / (2 * d)  # [N, 2]
+        half_mean = stats[:, :1]
+        own = torch.addcmul(flat @ w[:, :d].T, half_mean, w_sum, value=-1.0)  # [N, H]
+        other = torch.addcmul(flat @ w[:, d:].T, half_mean, w_sum, value=-1.0)
+        total = stats.index_select(0, pairs.rows) + stats.index_select(0, pairs.source)
+        mean = total[:, :1]
+        inv_std = torch.rsqrt((total[:, 1:] - mean.pow(2)).clamp_min(0.0) + self.norm.eps)
+        # the gathered rows are fresh tensors that no backward needs: summed in place
+        centred = own.index_select(0, pairs.rows).add_(other.index_select(0, pairs.source))
+        hidden = torch.addcmul(bias, centred, inv_std).relu_()  # [P, H]
+        return torch.addmv(last.bias[1] - last.bias[0], hidden, last.weight[1] - last.weight[0])
+
     def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
         # the pair features: the feature tensors concatenated, then neighbour index and mask
         *features, index, mask = tensors
@@ -106,8 +131,7 @@ class _HardAttentionNet(nn.Module):
         # on a GPU; on the CPU this is 3x cheaper than the dense pairs.)
         nb = neighbor_pairs(index, mask, feature.shape[-2])  # the GAT's, when it ran before
         pairs = nb.pairs
-        logits = self.pair_logits(feature, index, nb)  # [P, 2]
-        diff = logits[:, 1] - logits[:, 0]
+        diff = self.pair_logit_diff(feature, nb)  # [P]
         itype = interaction_type()
         deterministic = itype in (InteractionType.DETERMINISTIC, InteractionType.MODE)
         if deterministic:
