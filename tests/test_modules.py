@@ -528,3 +528,25 @@ def test_loss_matches_reference_gat_and_attention(estimator, dtype):
     for key, g_r in grads_r.items():
         err = (grads[key] - g_r).abs().max()
         assert err <= gtol * torch.maximum(g_r.abs().max(), 1e-3 * top), (key, err)
+
+
+@pytest.mark.parametrize("estimator", ["straight_through", "score_function"])
+def test_gat_and_attention_without_any_neighbour(estimator):
+    """No real pair in the whole batch (every neighbour slot masked): the GAT keeps only the
+    agent's own slot, the gate and its logits are all zero, and the backward pass runs."""
+    gat = GATScheduler(8, 8, heads=2, group=G)
+    att = HardAttention(8, 8, group=G, estimator=estimator)
+    msg = torch.randn(2, 5, 8, requires_grad=True)
+    mask = torch.zeros(2, 5, 3, dtype=torch.bool)
+    td = TensorDict(
+        {G: {"message": msg, "neighbor_index": torch.zeros(2, 5, 3, dtype=torch.long)}}, [2]
+    )
+    td[G, "neighbor_mask"] = mask
+    out = att(gat(td))
+    assert (out[G, "gat_weight"][..., 0] == 1).all() and (out[G, "gat_weight"][..., 1:] == 0).all()
+    wm = gat.module.proj(msg)
+    torch.testing.assert_close(out[G, "node_feature"], torch.nn.functional.elu(wm))
+    for key in ("gate", "gate_logit"):
+        assert out[G, key].shape == (2, 5, 3) and (out[G, key] == 0).all()
+    (out[G, "node_feature"].sum() + out[G, "gate_logit"].sum()).backward()
+    assert msg.grad is not None

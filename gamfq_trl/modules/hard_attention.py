@@ -120,7 +120,9 @@ class _HardAttentionNet(nn.Module):
         # the gathered rows are fresh tensors that no backward needs: summed in place
         centred = own.index_select(0, pairs.rows).add_(other.index_select(0, pairs.source))
         hidden = torch.addcmul(bias, centred, inv_std).relu_()  # [P, H]
-        return torch.addmv(last.bias[1] - last.bias[0], hidden, last.weight[1] - last.weight[0])
+        # (the bias expanded: addmv of a 0-dim bias over P = 0 pairs returns a 0-dim tensor)
+        bias_diff = (last.bias[1] - last.bias[0]).expand(hidden.shape[0])
+        return torch.addmv(bias_diff, hidden, last.weight[1] - last.weight[0])
 
     def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
         # the pair features: the feature tensors concatenated, then neighbour index and mask
