@@ -158,6 +158,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     e.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
     e.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
     e.add_argument("--num-envs", type=int, default=8)
+    e.add_argument("--jobs", type=int, default=1, help="face-offs played at once (processes)")
     e.add_argument("--n-boot", type=int, default=200, help="bootstrap replicates")
     e.add_argument("--no-progress", action="store_true")
     e.add_argument("--dry-run", action="store_true", help="print the plan only")
@@ -617,8 +618,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
     if args.task not in tasks:
         raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
     fixed_rounds = args.rounds if args.fixed_rounds is None else args.fixed_rounds
-    if args.rounds < 1 or fixed_rounds < 0 or args.num_envs < 1:
-        raise InputError("--rounds and --num-envs must be >= 1, --fixed-rounds >= 0")
+    if args.rounds < 1 or fixed_rounds < 0 or args.num_envs < 1 or args.jobs < 1:
+        raise InputError("--rounds, --num-envs and --jobs must be >= 1, --fixed-rounds >= 0")
     default_opps = "scripted" if args.study == "radius" else "scripted,random"
     opponents = _csv(args.opponents if args.opponents is not None else default_opps)
     bad = [o for o in opponents if o not in FIXED]
@@ -645,7 +646,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     from gamfq_trl.evaluation.faceoff import faceoff, load_faceoff_json
     from gamfq_trl.evaluation.runs import load_run
-    from gamfq_trl.evaluation.tournament import round_robin
+    from gamfq_trl.evaluation.tournament import play_in_processes, round_robin
 
     torch.set_num_threads(1)
     sides = []
@@ -658,15 +659,31 @@ def evaluate_command(args: argparse.Namespace) -> int:
         side.algo = d.parent.name
         sides.append(side)
     fixed: dict[str, list[Any]] = {o: [] for o in opponents if fixed_rounds > 0}
-    for o in fixed:
-        for s in sides:
-            path = out / "vs_fixed" / f"faceoff_{s.label.replace('/', '_')}_vs_{o}.json"
-            res = load_faceoff_json(path) if path.is_file() else None
-            if res is None or res.rounds != fixed_rounds:
-                res = faceoff(s, o, rounds=fixed_rounds, num_envs=args.num_envs, progress=False)
-                res.to_json(path)
-            fixed[o].append(res)
-            print(f"  {s.label} vs {o}: {res.summary()['win_rate']:.2f}", flush=True)
+    entries: list[Any] = [*sides, *fixed]  # runs, then the fixed opponents by name
+    path_of = {
+        (i, len(sides) + k): out / "vs_fixed" / f"faceoff_{s.label.replace('/', '_')}_vs_{o}.json"
+        for k, o in enumerate(fixed)
+        for i, s in enumerate(sides)
+    }
+    results: dict[tuple[int, int], Any] = {}
+    for pair, path in path_of.items():
+        res = load_faceoff_json(path) if path.is_file() else None
+        if res is not None and res.rounds == fixed_rounds:
+            results[pair] = res
+    todo = [p for p in path_of if p not in results]
+    opts = dict(rounds=fixed_rounds, num_envs=args.num_envs, progress=False)
+    played = (
+        play_in_processes(entries, todo, opts, args.jobs)
+        if args.jobs > 1
+        else (((i, j), faceoff(entries[i], entries[j], **opts)) for i, j in todo)
+    )
+    for pair, res in played:
+        res.to_json(path_of[pair])
+        results[pair] = res
+    for i, j in path_of:
+        res = results[(i, j)]
+        fixed[entries[j]].append(res)
+        print(f"  {entries[i].label} vs {entries[j]}: {res.summary()['win_rate']:.2f}", flush=True)
     t = round_robin(
         sides,
         rounds=args.rounds,
@@ -674,6 +691,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         n_boot=args.n_boot,
         progress=not args.no_progress,
         save_dir=out / "faceoffs",
+        jobs=args.jobs,
     )
     md, _ = t.write(out)
     summary = write_summary(out, args.task, args.study, fixed, t)

@@ -226,6 +226,17 @@ def test_round_robin_that_gains_an_entry_replays_only_the_new_pairs(
     assert all("scripted" in pair for pair in played[1:])
 
 
+def test_round_robin_in_two_processes_equals_one(runs: dict[str, Path], tmp_path: Path) -> None:
+    entries = [runs["gamfq"], runs["mfq"], "scripted"]
+    opts = dict(rounds=2, num_envs=1, n_boot=5, progress=False)
+    one = round_robin(entries, save_dir=tmp_path / "one", **opts)
+    two = round_robin(entries, save_dir=tmp_path / "two", jobs=2, **opts)
+    assert [m.to_dict() for m in one.matches] == [m.to_dict() for m in two.matches]
+    assert len(list((tmp_path / "two").glob("faceoff_*.json"))) == 3
+    with pytest.raises(ValueError, match="needs save_dir"):
+        round_robin(entries, jobs=2, **opts)
+
+
 def test_report_markdown_and_pngs(runs: dict[str, Path], tmp_path: Path) -> None:
     folder = tmp_path / "runs"
     shutil.copytree(runs["gamfq"].parent, folder)

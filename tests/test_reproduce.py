@@ -166,14 +166,21 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert not (task / "runs" / "mfq" / "s0" / "episodes.jsonl").exists()
     assert len(list((task / "vs_fixed").glob("faceoff_*_vs_*.json"))) == 4
     summary = json.loads((task / "summary.json").read_text())
+    # the same evaluation replayed in two processes (--jobs 2) gives the same summary
+    import shutil
+
+    for sub in ("vs_fixed", "faceoffs"):
+        shutil.rmtree(task / sub)
+    assert (
+        rep.main([*ev, "--jobs", "2", "--root", str(root), "--out", str(out), "--no-progress"]) == 0
+    )
+    assert json.loads((task / "summary.json").read_text()) == summary
     assert {(r["variant"], r["opponent"]) for r in summary["fixed"]} == {
         (a, o) for a in ("gamfq", "mfq") for o in ("scripted", "random")
     }
     assert "ELO Score1" in (task / "round_robin.md").read_text()
     assert (task / "faceoff_bars.png").is_file()
     # the report from the copied data alone, without the training folder
-    import shutil
-
     shutil.rmtree(root)
     assert _script("report").main([str(out), "--faceoff-rounds", "0"]) == 0
     md = (out / "report.md").read_text()

@@ -22,7 +22,10 @@ from __future__ import annotations
 
 import itertools
 import json
+import multiprocessing
 from collections import Counter
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +46,7 @@ __all__ = [
     "Tournament",
     "load_tournament_json",
     "paper_elo_rows",
+    "play_in_processes",
     "rating_tables",
     "round_robin",
     "seed_bootstrap_ratings",
@@ -386,6 +390,47 @@ def pair_cache_name(label1: str, label2: str) -> str:
     return f"faceoff_{safe(label1)}__{safe(label2)}.json"
 
 
+def _cached_match(
+    save_dir: str | Path | None, label1: str, label2: str, rounds: int
+) -> FaceoffResult | None:
+    """The cached match ``label1`` v ``label2`` of ``rounds`` rounds, or None."""
+    path = Path(save_dir) / pair_cache_name(label1, label2) if save_dir is not None else None
+    if path is None or not path.is_file():
+        return None
+    m = load_faceoff_json(path)
+    ok = m.side1 == label1 and m.side2 == label2 and m.rounds == rounds
+    return m if ok else None
+
+
+_WORKER_SIDES: list[LoadedRun | str] = []  # the forked workers' copy of the entries
+
+
+def _play_pair(i: int, j: int, opts: dict[str, Any]) -> FaceoffResult:
+    import torch
+
+    torch.set_num_threads(1)
+    return faceoff(_WORKER_SIDES[i], _WORKER_SIDES[j], **opts)
+
+
+def play_in_processes(
+    sides: list[LoadedRun | str], todo: list[tuple[int, int]], opts: dict[str, Any], jobs: int
+) -> Iterator[tuple[tuple[int, int], FaceoffResult]]:
+    """Play ``faceoff(sides[i], sides[j], **opts)`` for every ``(i, j)`` of ``todo`` in
+    ``jobs`` forked worker processes (one torch thread each; the loaded networks are
+    inherited, not pickled) and yield ``((i, j), match)`` as they finish. ``sides`` entries
+    are loaded runs or fixed opponents (``"scripted"``, ...)."""
+    global _WORKER_SIDES
+    _WORKER_SIDES = sides
+    ctx = multiprocessing.get_context("fork")
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = {pool.submit(_play_pair, i, j, opts): (i, j) for i, j in todo}
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+    finally:
+        _WORKER_SIDES = []
+
+
 def round_robin(
     entries: list[str | Path | LoadedRun],
     rounds: int = 1000,
@@ -398,6 +443,7 @@ def round_robin(
     n_boot: int = 200,
     progress: bool = True,
     save_dir: str | Path | None = None,
+    jobs: int = 1,
 ) -> Tournament:
     """Every pair of ``entries`` (run dirs, ``random``, ``chaser``, ``scripted``) plays a face-off.
 
@@ -406,40 +452,54 @@ def round_robin(
     (``/`` in labels becomes ``_``) and an existing file of that name with the same rounds is
     reused instead of replayed: an interrupted tournament resumes, and one that gains entries
     replays only the new pairs (the name holds the labels, not the list positions).
+
+    ``jobs > 1`` plays the pairs not cached in that many worker processes (forked, one torch
+    thread each; a face-off's result depends only on its seed, so it is the same as in one
+    process) and needs ``save_dir``, through which the results come back.
     """
+    if jobs < 1:
+        raise ValueError(f"jobs={jobs}: need >= 1")
+    if jobs > 1 and save_dir is None:
+        raise ValueError("jobs > 1 needs save_dir (the workers return their matches through it)")
     sides = [e if isinstance(e, LoadedRun) else load_run(e, which) for e in entries]
     if len(sides) < 2:
         raise ValueError(f"a round-robin needs >= 2 entries, got {len(sides)}")
     task = check_same_task(*sides, task=task)
     _unique_labels(sides)
     pairs = list(itertools.combinations(range(len(sides)), 2))
-    matches = []
-    bar = tqdm(pairs, desc="round-robin", disable=not progress)
-    for i, j in bar:
-        cached = (
-            Path(save_dir) / pair_cache_name(sides[i].label, sides[j].label) if save_dir else None
-        )
-        if cached is not None and cached.is_file():
-            m = load_faceoff_json(cached)
-            if m.side1 == sides[i].label and m.side2 == sides[j].label and m.rounds == rounds:
-                matches.append(m)
-                continue
+    opts = dict(
+        task_options=task_options,
+        rounds=rounds,
+        num_envs=num_envs,
+        seed=seed,
+        which=which,
+        progress=False,
+        task=task,
+        rule=rule,
+    )
+    cached = {
+        (i, j): _cached_match(save_dir, sides[i].label, sides[j].label, rounds) for i, j in pairs
+    }
+    todo = [p for p in pairs if cached[p] is None]
+    bar = tqdm(total=len(pairs), desc="round-robin", disable=not progress)
+    bar.update(len(pairs) - len(todo))
+    if jobs > 1 and len(todo) > 1:
+        for (i, j), m in play_in_processes(sides, todo, opts, jobs):
+            m.to_json(Path(save_dir) / pair_cache_name(sides[i].label, sides[j].label))
+            cached[(i, j)] = m
+            bar.set_postfix_str(f"{sides[i].label} v {sides[j].label}")
+            bar.update()
+    for i, j in todo:
+        if cached[(i, j)] is not None:
+            continue
         bar.set_postfix_str(f"{sides[i].label} v {sides[j].label}")
-        m = faceoff(
-            sides[i],
-            sides[j],
-            task_options=task_options,
-            rounds=rounds,
-            num_envs=num_envs,
-            seed=seed,
-            which=which,
-            progress=False,
-            task=task,
-            rule=rule,
-        )
-        if cached is not None:
-            m.to_json(cached)
-        matches.append(m)
+        m = faceoff(sides[i], sides[j], **opts)
+        if save_dir is not None:
+            m.to_json(Path(save_dir) / pair_cache_name(sides[i].label, sides[j].label))
+        cached[(i, j)] = m
+        bar.update()
+    bar.close()
+    matches = [cached[p] for p in pairs]
     return Tournament(
         task=task,
         rule=rule if task == "predator_prey" else None,
