@@ -42,6 +42,18 @@ def make_td(seed: int = 0) -> TensorDict:
     )
 
 
+def make_loss_td() -> TensorDict:
+    """A transition batch for the loss: :func:`make_td` with actions, and a ``next`` with
+    rewards and no terminal step."""
+    td = make_td()
+    nxt = make_td(1)
+    nxt[G, "reward"] = torch.randn(B, N, 1)
+    nxt[G, "terminated"] = torch.zeros(B, N, 1, dtype=torch.bool)
+    td[G, "action"] = torch.randint(A, (B, N))
+    td["next"] = nxt
+    return td
+
+
 def gamfq_net() -> TensorDictSequential:
     return TensorDictSequential(
         ObservationEncoder(OBS, 16, group=G),
@@ -260,12 +272,7 @@ def test_loss_backward_trains_gat_and_attention():
 
     net = gamfq_net()
     loss = MeanFieldDQNLoss(net, group=G)
-    td = make_td()
-    nxt = make_td(1)
-    nxt[G, "reward"] = torch.randn(B, N, 1)
-    nxt[G, "terminated"] = torch.zeros(B, N, 1, dtype=torch.bool)
-    td[G, "action"] = torch.randint(A, (B, N))
-    td["next"] = nxt
+    td = make_loss_td()
     loss(td)["loss"].backward()
     params = loss.q_network_params
     for idx in ("2", "3", "4"):  # message encoder, GAT, hard attention
@@ -490,12 +497,7 @@ def test_loss_matches_reference_gat_and_attention(estimator, dtype):
 
     from gamfq_trl.objectives import MeanFieldDQNLoss
 
-    td = make_td()
-    nxt = make_td(1)
-    nxt[G, "reward"] = torch.randn(B, N, 1)
-    nxt[G, "terminated"] = torch.zeros(B, N, 1, dtype=torch.bool)
-    td[G, "action"] = torch.randint(A, (B, N))
-    td["next"] = nxt
+    td = make_loss_td()
     td = td.apply(lambda x: x.to(dtype) if x.is_floating_point() else x)
     results = []
     for reference in (False, True):
