@@ -77,3 +77,84 @@ def test_n_step_option_trains_and_is_validated(tmp_path):
     assert len(rows) == 2 and rows[-1]["updates"] > 0
     with pytest.raises(ValueError, match="train.n_step=0"):
         train(compose_config([*TINY, "train.n_step=0"]), tmp_path / "bad")
+
+
+def test_mfac_n_step_trains_and_train_n_step_is_refused_for_it(tmp_path):
+    train(compose_config([*TINY, "algo=mfac", "algo.n_step=4"]), tmp_path / "run")
+    rows = read_episode_log(tmp_path / "run" / "episodes.jsonl")
+    assert len(rows) == 2 and rows[-1]["updates"] > 0
+    with pytest.raises(ValueError, match=r"algo=mfac learns on-policy: set algo.n_step"):
+        train(compose_config([*TINY, "algo=mfac", "train.n_step=3"]), tmp_path / "bad")
+    with pytest.raises(ValueError, match=r"algo.n_step=0 is not allowed"):
+        train(compose_config([*TINY, "algo=mfac", "algo.n_step=0"]), tmp_path / "bad2")
+
+
+def test_mfac_learn_feeds_n_step_returns_to_the_loss(monkeypatch):
+    """The on-policy update sees the n-step rewards and discounts of the fresh batch."""
+    import importlib
+
+    train_mod = importlib.import_module("gamfq_trl.training.train")
+
+    seen = []
+
+    class Agent:
+        on_policy, n_step, shared_with = True, 3, None
+
+    def fake_update(agents, td, counters):
+        seen.append(td)
+        return {}
+
+    monkeypatch.setattr(train_mod, "update", fake_update)
+    monkeypatch.setattr(train_mod, "log_updates", lambda results, counters: {})
+    cfg = compose_config([*TINY, "algo=mfac", "train.batch_size=100"])
+    batch = _batch()
+    train_mod.learn({"red": Agent()}, batch, {}, cfg, {}, ["red"])
+    (td,) = seen
+    expected = n_step_transitions(batch, ["red"], 3, float(cfg.algo.gamma)).reshape(-1)
+    order = td["red", "observation"][:, 0, 0].long()  # the update's shuffled order
+    torch.testing.assert_close(td["next", "red", "reward"], expected["next", "red", "reward"][order])
+    torch.testing.assert_close(
+        td["next", "red", "discount"], expected["next", "red", "discount"][order]
+    )
+
+
+def test_mfac_loss_bootstraps_with_the_transition_discount():
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+
+    from gamfq_trl.objectives import MeanFieldActorCriticLoss
+
+    torch.manual_seed(0)
+    net = TensorDictModule(torch.nn.Linear(6, 10), [("red", "observation")], [("red", "out")])
+    split = TensorDictModule(
+        lambda x: (x[..., :5], x[..., 5:]), [("red", "out")], [("red", "logits"), ("red", "q")]
+    )
+
+    def make(gamma):
+        loss = MeanFieldActorCriticLoss(TensorDictSequential(net, split), gamma=gamma, group="red")
+        loss.set_keys(action_value=("red", "q"))
+        return loss
+
+    td = TensorDict(
+        {
+            "red": {
+                "observation": torch.randn(4, 3, 6),
+                "action": torch.randint(5, (4, 3)),
+                "mask": torch.ones(4, 3, dtype=torch.bool),
+            },
+            "next": {
+                "red": {
+                    "observation": torch.randn(4, 3, 6),
+                    "reward": torch.randn(4, 3, 1),
+                    "terminated": torch.zeros(4, 3, 1, dtype=torch.bool),
+                }
+            },
+        },
+        [4],
+    )
+    plain = make(0.9)(td)["loss_critic"]
+    with_disc = td.clone()
+    with_disc["next", "red", "discount"] = torch.full((4, 3, 1), 0.9)
+    torch.testing.assert_close(make(0.9)(with_disc)["loss_critic"], plain)
+    with_disc["next", "red", "discount"] = torch.zeros(4, 3, 1)  # no bootstrap: like gamma 0
+    torch.testing.assert_close(make(0.9)(with_disc)["loss_critic"], make(0.0)(td)["loss_critic"])
+    assert not torch.allclose(plain, make(0.0)(td)["loss_critic"])

@@ -146,6 +146,9 @@ class GroupAgent:
         target_updater: ``SoftUpdate`` or ``None``.
         stats_keys: tensordict keys worth logging (e.g. the attention gate).
         on_policy: train on each fresh batch instead of replay samples (MFAC).
+        n_step: on-policy agents: the length of the returns cut from the fresh batch for the
+            loss's targets (:func:`~gamfq_trl.training.nstep.n_step_transitions`; 1: one-step
+            TD). Replay agents use ``train.n_step`` instead.
         shared_with: the group whose networks this group plays and learns with
             (``train.shared_network=true``), else ``None``.
     """
@@ -161,6 +164,7 @@ class GroupAgent:
     grad_clip: float = 10.0
     stats_keys: dict[str, Any] = field(default_factory=dict)
     on_policy: bool = False
+    n_step: int = 1
     shared_with: str | None = None
 
     def set_progress(self, fraction: float) -> None:

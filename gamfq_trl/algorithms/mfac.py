@@ -32,15 +32,21 @@ class MFACConfig(QAlgorithmConfig):
         actor_temperature: softmax temperature of the actor (0.1).
         value_coef: critic loss weight (0.1).
         entropy_coef: entropy bonus weight (0.08).
+        n_step: the critic's target spans this many steps of the fresh (on-policy) batch,
+            ``sum_{i<n} gamma^i r_{t+i} + gamma^n V_target(s_{t+n})``, cut at an agent's death,
+            the episode's end and the batch's end (1: one-step TD, Yang et al.'s form).
     """
 
     actor_temperature: float = 0.1
     value_coef: float = 0.1
     entropy_coef: float = 0.08
+    n_step: int = 1
 
 
 def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
     """Build the MFAC agent of ``group``."""
+    if int(cfg.n_step) < 1:
+        raise ValueError(f"algo.n_step={cfg.n_step} is not allowed; it must be >= 1")
     trunk, state_key, primers = build_trunk(env, group, cfg)
     n_actions = env.n_actions[group]
     # named modules: parameter keys read ``network_params.module.actor_head.module...``
@@ -83,6 +89,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
         primers=primers,
         grad_clip=cfg.grad_clip,
         on_policy=True,
+        n_step=cfg.n_step,
     )
     return finish_agent(agent, cfg.lr, cfg.tau)
 

@@ -18,7 +18,10 @@ class MeanFieldActorCriticLoss(GroupLoss):
     ``pi(. | s_j, a~_j) = softmax(logits / temperature)``.
 
     * critic: ``value_coef * (Q(s, a, a~) - y)^2`` (Huber by default) with
-      ``y = r + gamma (1 - terminated) V_target(s')`` and ``V(s) = sum_a pi(a|s) Q(s, a)``;
+      ``y = r + d (1 - terminated) V_target(s')`` and ``V(s) = sum_a pi(a|s) Q(s, a)``, where
+      ``d`` is ``("next", group, "discount")`` when the batch holds n-step transitions
+      (:func:`~gamfq_trl.training.nstep.n_step_transitions`: ``r`` is then the discounted
+      sum of n rewards and ``s'`` the state n steps on), else ``gamma``;
       ``terminated`` is per agent, so nothing bootstraps past an agent's death (the reference
       code did).
     * actor: ``-log pi(a | s, a~) (Q(s, a, a~) - V(s))`` (advantage detached) minus
@@ -65,6 +68,7 @@ class MeanFieldActorCriticLoss(GroupLoss):
             action: ``[*B, n]`` action taken.
             reward: ``[*B, n, 1]`` under ``"next"``.
             terminated: ``[*B, n, 1]`` under ``"next"``.
+            discount: ``[*B, n, 1]`` under ``"next"``, optional (n-step transitions).
             mask: ``[*B, n]`` alive when acting.
         """
 
@@ -73,6 +77,7 @@ class MeanFieldActorCriticLoss(GroupLoss):
         action: NestedKey = ("agents", "action")
         reward: NestedKey = ("agents", "reward")
         terminated: NestedKey = ("agents", "terminated")
+        discount: NestedKey = ("agents", "discount")
         mask: NestedKey = ("agents", "mask")
 
     tensor_keys: _AcceptedKeys
@@ -128,7 +133,9 @@ class MeanFieldActorCriticLoss(GroupLoss):
             )
             reward = nxt.get(self.tensor_keys.reward) * self.reward_scale
             not_terminal = 1.0 - nxt.get(self.tensor_keys.terminated).to(reward.dtype)
-            target = reward + self.gamma * not_terminal * next_v
+            discount = nxt.get(self.tensor_keys.discount, None)
+            discount = self.gamma if discount is None else discount
+            target = reward + discount * not_terminal * next_v
             advantage = q_a - (pi * q).sum(-1, keepdim=True)
         mask = tensordict.get(self.tensor_keys.mask).unsqueeze(-1)
         denom = mask.sum().clamp_min(1)

@@ -1,4 +1,5 @@
-"""n-step transitions for the replay buffer (``train.n_step``).
+"""n-step transitions for the replay buffer (``train.n_step``) and for the fresh batches of
+on-policy agents (MFAC's ``algo.n_step``).
 
 A kill pays its reward a few steps after the hits that made it; with one-step TD targets and
 a slowly moving target network that credit reaches the first hit only after several target

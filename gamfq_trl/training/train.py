@@ -77,6 +77,11 @@ def validate_config(cfg: DictConfig) -> None:
             raise ValueError(f"train.eval_opponents has {opp!r}; allowed: {list(FIXED_OPPONENTS)}")
     if int(t.n_step) < 1:
         raise ValueError(f"train.n_step={t.n_step} must be >= 1 (1: one-step TD targets)")
+    if int(t.n_step) > 1 and "n_step" in cfg.algo:
+        raise ValueError(
+            f"train.n_step={t.n_step} sets the returns of replay transitions; "
+            f"algo={cfg.algo.name} learns on-policy: set algo.n_step instead"
+        )
     for name in ("eval_every", "opponent_pool", "snapshot_every", "average_last"):
         if int(t[name]) < 0:
             raise ValueError(f"train.{name}={t[name]} must be >= 0 (0 disables)")
@@ -236,7 +241,8 @@ def learn(
     updates that owner.
 
     Off-policy agents: ``replay_ratio * new steps / batch_size`` replay mini-batches once the
-    buffer holds ``warmup_steps``. On-policy agents (MFAC): one pass over the fresh batch."""
+    buffer holds ``warmup_steps``. On-policy agents (MFAC): one pass over the fresh batch, as
+    ``agent.n_step``-step transitions when that is > 1."""
     players = list(agents) if players is None else players
     played: dict[str, list[str]] = {}  # owner -> the groups that played it and learn
     for g in players:
@@ -254,7 +260,10 @@ def learn(
         for _ in range(n):
             results.append(update(off, {g: buffers[g].sample() for g in off}, counters))
     if on:
-        whole = batch.reshape(-1)
+        n = {a.n_step for a in on.values()}.pop()  # one algorithm per run: one n
+        # on-policy returns: cut from the fresh [worlds, time] batch before it is shuffled
+        src = n_step_transitions(batch, list(agents), n, float(cfg.algo.gamma)) if n > 1 else batch
+        whole = src.reshape(-1)
         parts = [whole] if any(o in played[o] for o in on) else []
         parts += [swap_groups(whole, o, g) for o in on for g in played[o] if g != o]
         flat = torch.cat(parts) if len(parts) > 1 else parts[0]
