@@ -420,6 +420,20 @@ def collect_finished(
     return done, unfinished
 
 
+def evaluated_elsewhere(out: Path, done: list[Path]) -> list[str]:
+    """The runs ``<variant>/s<seed>`` that an earlier evaluation copied under ``out/runs`` but
+    that are neither among ``done`` nor hold their ``final.pt`` there: checkpoints stay out of
+    git, so on a new machine only the episode logs and face-offs of those runs are present,
+    and a new round-robin without them would replace their results."""
+    here = {(d.parent.name, d.name) for d in done}
+    gone = []
+    for d in sorted((out / "runs").glob("*/s*")) if (out / "runs").is_dir() else []:
+        if (d.parent.name, d.name) in here or (d / "checkpoints" / "final.pt").is_file():
+            continue
+        gone.append(f"{d.parent.name}/{d.name}")
+    return gone
+
+
 def _gzip_copy(src: Path, dst: Path) -> None:
     """``src`` gzip-compressed into ``dst`` with the same bytes for the same input (no name
     or time in the header), written atomically; ``dst`` gets ``src``'s modification time,
@@ -630,6 +644,14 @@ def evaluate_command(args: argparse.Namespace) -> int:
     if len(done) < 2:
         raise InputError(f"{root / args.study / args.task}: {len(done)} finished runs, need >= 2")
     out = Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
+    missing = evaluated_elsewhere(out, done)
+    if missing:
+        raise InputError(
+            f"{out} holds {len(missing)} evaluated run(s) whose checkpoints are not under "
+            f"{root / args.study / args.task} (e.g. {missing[0]}): evaluating the {len(done)} "
+            "here would overwrite their tables; put their checkpoints back (final.pt) or give "
+            "another --out"
+        )
     print(f"plan: evaluate {args.study} {args.task}: {len(done)} finished runs -> {out}")
     for d in done:
         print(f"  run  {d.parent.name} {d.name}")

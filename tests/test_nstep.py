@@ -112,7 +112,9 @@ def test_mfac_learn_feeds_n_step_returns_to_the_loss(monkeypatch):
     (td,) = seen
     expected = n_step_transitions(batch, ["red"], 3, float(cfg.algo.gamma)).reshape(-1)
     order = td["red", "observation"][:, 0, 0].long()  # the update's shuffled order
-    torch.testing.assert_close(td["next", "red", "reward"], expected["next", "red", "reward"][order])
+    torch.testing.assert_close(
+        td["next", "red", "reward"], expected["next", "red", "reward"][order]
+    )
     torch.testing.assert_close(
         td["next", "red", "discount"], expected["next", "red", "discount"][order]
     )

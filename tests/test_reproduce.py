@@ -227,3 +227,24 @@ def test_radius_runs_at_the_default_radius_reuse_the_finished_main_run(tmp_path,
     assert all(not r.dir(tmp_path).exists() for r in others)  # seed 1 has no finished twin
     pp = _plan(["radius", "--task", "predator_prey", "--algos", "gamfq", "--seeds", "0"])
     assert all(rep.main_study_twin(r) is None for r in pp)  # its default R differs per group
+
+
+def test_evaluate_refuses_to_overwrite_runs_whose_checkpoints_are_elsewhere(tmp_path, capsys):
+    """A new machine has the committed copies (episode logs, face-offs) of earlier runs but
+    not their checkpoints: evaluating only the runs trained here would replace their tables."""
+    root, out = tmp_path / "runs", tmp_path / "results"
+    for variant in ("gamfq", "mfq"):
+        _fake(rep.Run("main", "battle", variant, 1), root, "final.pt")
+    old = out / "battle" / "runs" / "pomfq" / "s0"
+    old.mkdir(parents=True)
+    (old / "episodes.jsonl.gz").write_bytes(b"")
+    argv = ["evaluate", "--task", "battle", "--root", str(root), "--out", str(out)]
+    assert rep.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "1 evaluated run(s) whose checkpoints are not under" in err and "pomfq/s0" in err
+    assert not (out / "battle" / "summary.json").exists()
+    done = rep.collect_finished(root, "main", "battle", [])[0]
+    assert rep.evaluated_elsewhere(out / "battle", done) == ["pomfq/s0"]
+    (old / "checkpoints").mkdir()
+    (old / "checkpoints" / "final.pt").write_bytes(b"")  # its checkpoint came back
+    assert rep.evaluated_elsewhere(out / "battle", done) == []

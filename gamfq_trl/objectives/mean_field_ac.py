@@ -119,7 +119,8 @@ class MeanFieldActorCriticLoss(GroupLoss):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        """Return ``loss_actor``, ``loss_critic``, ``loss_entropy`` (sum them) and ``entropy``."""
+        """Return ``loss_actor``, ``loss_critic``, ``loss_entropy`` (sum them), ``entropy`` and
+        ``advantage_gap`` (mean ``max_a Q(s, a) - V(s)``, a diagnostic)."""
         logits, q = self._run(tensordict, self.network_params)
         log_pi = torch.log_softmax(logits / self.temperature, dim=-1)
         pi = log_pi.exp()
@@ -136,7 +137,8 @@ class MeanFieldActorCriticLoss(GroupLoss):
             discount = nxt.get(self.tensor_keys.discount, None)
             discount = self.gamma if discount is None else discount
             target = reward + discount * not_terminal * next_v
-            advantage = q_a - (pi * q).sum(-1, keepdim=True)
+            v = (pi * q).sum(-1, keepdim=True)
+            advantage = q_a - v
         mask = tensordict.get(self.tensor_keys.mask).unsqueeze(-1)
         denom = mask.sum().clamp_min(1)
         entropy = -(pi * log_pi).sum(-1, keepdim=True)
@@ -148,6 +150,10 @@ class MeanFieldActorCriticLoss(GroupLoss):
                 "loss_critic": self.value_coef * (critic * mask).sum() / denom,
                 "loss_entropy": -self.entropy_coef * (entropy * mask).sum() / denom,
                 "entropy": (entropy.detach() * mask).sum() / denom,
+                # how far the critic's best action is above the policy's average: the policy
+                # sharpens only where this is large against entropy_coef (pi ~ exp(A / c))
+                "advantage_gap": ((q.max(-1, keepdim=True).values - v) * mask).sum().detach()
+                / denom,
             },
             [],
         )
