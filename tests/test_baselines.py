@@ -251,3 +251,24 @@ def test_neighborhood_all_reaches_the_algorithms():
     assert prev_action_keys(env, "prey") == [("predator", "prev_action"), ("prey", "prev_action")]
     with pytest.raises(ValueError, match="env.neighborhood=team"):
         gamfq.build(env, "prey", gamfq.GAMFQConfig())
+
+
+def test_mfac_entropy_weight_follows_the_exploration_schedule():
+    base = tiny_env()
+    cfg = {"entropy_coef": 0.08, "entropy_coef_end": 0.01}
+    agent = build_agent("mfac", base, "red", cfg)
+    td = rollout("mfac")[1]
+    agent.set_progress(0.0)
+    start = agent.loss(td)
+    assert agent.loss.entropy_coef == pytest.approx(0.08)
+    torch.testing.assert_close(start["loss_entropy"], -0.08 * start["entropy"])
+    agent.set_progress(0.5)
+    assert agent.loss.entropy_coef == pytest.approx(0.045)
+    agent.set_progress(3.0)  # past the schedule: the end value
+    end = agent.loss(td)
+    torch.testing.assert_close(end["loss_entropy"], -0.01 * end["entropy"])
+    fixed = build_agent("mfac", base, "red", {"entropy_coef": 0.08})
+    fixed.set_progress(1.0)
+    assert fixed.loss.entropy_coef == pytest.approx(0.08)  # no end value: constant
+    with pytest.raises(ValueError, match=r"algo.entropy_coef_end=-0.1 is not allowed"):
+        build_agent("mfac", base, "red", {"entropy_coef_end": -0.1})

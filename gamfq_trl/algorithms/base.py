@@ -168,8 +168,12 @@ class GroupAgent:
     shared_with: str | None = None
 
     def set_progress(self, fraction: float) -> None:
-        """Anneal exploration (a Q loss built with ``selector=`` follows its temperature)."""
+        """Anneal exploration (a Q loss built with ``selector=`` follows its temperature) and
+        whatever the loss schedules itself (MFAC's entropy weight)."""
         self.selector.set_progress(fraction)
+        loss_progress = getattr(self.loss, "set_progress", None)
+        if callable(loss_progress):
+            loss_progress(fraction)
 
     def modules(self) -> nn.ModuleDict:
         """The stateful parts, for checkpoints."""

@@ -31,7 +31,10 @@ class MFACConfig(QAlgorithmConfig):
     Attributes:
         actor_temperature: softmax temperature of the actor (0.1).
         value_coef: critic loss weight (0.1).
-        entropy_coef: entropy bonus weight (0.08).
+        entropy_coef: entropy bonus weight (0.08); the start value when ``entropy_coef_end``
+            is set.
+        entropy_coef_end: the entropy weight reached at the end of
+            ``train.exploration_episodes``, linearly (``None``: constant ``entropy_coef``).
         n_step: the critic's target spans this many steps of the fresh (on-policy) batch,
             ``sum_{i<n} gamma^i r_{t+i} + gamma^n V_target(s_{t+n})``, cut at an agent's death,
             the episode's end and the batch's end (1: one-step TD, Yang et al.'s form).
@@ -40,6 +43,7 @@ class MFACConfig(QAlgorithmConfig):
     actor_temperature: float = 0.1
     value_coef: float = 0.1
     entropy_coef: float = 0.08
+    entropy_coef_end: float | None = None
     n_step: int = 1
 
 
@@ -47,6 +51,10 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
     """Build the MFAC agent of ``group``."""
     if int(cfg.n_step) < 1:
         raise ValueError(f"algo.n_step={cfg.n_step} is not allowed; it must be >= 1")
+    for name in ("entropy_coef", "entropy_coef_end"):
+        value = getattr(cfg, name)
+        if value is not None and float(value) < 0:
+            raise ValueError(f"algo.{name}={value} is not allowed; it must be >= 0")
     trunk, state_key, primers = build_trunk(env, group, cfg)
     n_actions = env.n_actions[group]
     # named modules: parameter keys read ``network_params.module.actor_head.module...``
@@ -76,6 +84,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
         temperature=cfg.actor_temperature,
         value_coef=cfg.value_coef,
         entropy_coef=cfg.entropy_coef,
+        entropy_coef_end=cfg.entropy_coef_end,
         reward_scale=resolve_reward_scale(env, cfg),
         loss_function=cfg.loss_function,
         group=group,

@@ -35,7 +35,10 @@ class MeanFieldActorCriticLoss(GroupLoss):
         gamma: discount.
         temperature: actor softmax temperature (0.1 in the paper).
         value_coef: critic loss weight (0.1).
-        entropy_coef: entropy bonus weight (0.08).
+        entropy_coef: entropy bonus weight (0.08); with ``entropy_coef_end``, its value at
+            the start of :meth:`set_progress`'s schedule.
+        entropy_coef_end: where the entropy weight ends, linearly over the schedule
+            (``None``: constant).
         reward_scale: rewards are multiplied by this.
         group: sets the default keys to ``(group, ...)``.
 
@@ -94,6 +97,7 @@ class MeanFieldActorCriticLoss(GroupLoss):
         temperature: float = 0.1,
         value_coef: float = 0.1,
         entropy_coef: float = 0.08,
+        entropy_coef_end: float | None = None,
         reward_scale: float = 1.0,
         loss_function: str = "smooth_l1",
         group: str | None = None,
@@ -107,11 +111,22 @@ class MeanFieldActorCriticLoss(GroupLoss):
         self.temperature = temperature
         self.value_coef = value_coef
         self.entropy_coef = entropy_coef
+        self.entropy_schedule = (
+            entropy_coef,
+            entropy_coef if entropy_coef_end is None else entropy_coef_end,
+        )
         self.reward_scale = reward_scale
         self.loss_function = loss_function
         if group is not None:
             self._set_group_keys(group)
         self.loss_mask_key = None
+
+    def set_progress(self, fraction: float) -> None:
+        """Anneal the entropy weight: ``fraction`` 0 gives ``entropy_coef``, >= 1
+        ``entropy_coef_end``."""
+        f = min(max(fraction, 0.0), 1.0)
+        start, end = self.entropy_schedule
+        self.entropy_coef = start + f * (end - start)
 
     def _run(self, td: TensorDictBase, params: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         out = self._run_network(td, params)
