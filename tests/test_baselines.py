@@ -272,3 +272,23 @@ def test_mfac_entropy_weight_follows_the_exploration_schedule():
     assert fixed.loss.entropy_coef == pytest.approx(0.08)  # no end value: constant
     with pytest.raises(ValueError, match=r"algo.entropy_coef_end=-0.1 is not allowed"):
         build_agent("mfac", base, "red", {"entropy_coef_end": -0.1})
+
+
+@pytest.mark.parametrize("detach", [False, True])
+def test_mfac_actor_detach_state_keeps_the_policy_gradient_out_of_the_trunk(detach):
+    base = tiny_env()
+    td = rollout("mfac")[1]
+    agent = build_agent("mfac", base, "red", {**options("mfac"), "actor_detach_state": detach})
+    out = agent.loss(td)
+    (out["loss_actor"] + out["loss_entropy"]).backward()
+    params = dict(agent.loss.network_params.flatten_keys(".").items())
+    trunk = {k: p for k, p in params.items() if "encoder" in k}
+    actor = {k: p for k, p in params.items() if "actor_head" in k}
+    assert trunk and actor
+    trunk_grad = sum(float(p.grad.abs().sum()) for p in trunk.values() if p.grad is not None)
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.values())
+    assert (trunk_grad == 0.0) == detach
+    for p in params.values():
+        p.grad = None
+    agent.loss(td)["loss_critic"].backward()  # the critic trains the trunk either way
+    assert sum(float(p.grad.abs().sum()) for p in trunk.values() if p.grad is not None) > 0

@@ -35,6 +35,9 @@ class MFACConfig(QAlgorithmConfig):
             is set.
         entropy_coef_end: the entropy weight reached at the end of
             ``train.exploration_episodes``, linearly (``None``: constant ``entropy_coef``).
+        actor_detach_state: the actor head reads a detached copy of the trunk's state, so the
+            shared encoder is trained by the critic's TD loss alone (the policy gradient and
+            entropy terms train the actor's own layers).
         n_step: the critic's target spans this many steps of the fresh (on-policy) batch,
             ``sum_{i<n} gamma^i r_{t+i} + gamma^n V_target(s_{t+n})``, cut at an agent's death,
             the episode's end and the batch's end (1: one-step TD, Yang et al.'s form).
@@ -44,6 +47,7 @@ class MFACConfig(QAlgorithmConfig):
     value_coef: float = 0.1
     entropy_coef: float = 0.08
     entropy_coef_end: float | None = None
+    actor_detach_state: bool = False
     n_step: int = 1
 
 
@@ -65,7 +69,12 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
                 group=group, prev_action_keys=prev_action_keys(env, group)
             ),
             "actor_head": ActorHead(
-                cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key
+                cfg.hidden,
+                n_actions,
+                cfg.hidden,
+                group=group,
+                state_key=state_key,
+                detach_state=cfg.actor_detach_state,
             ),
             "q_head": QHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
         }

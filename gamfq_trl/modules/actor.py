@@ -11,6 +11,10 @@ class ActorHead(QHead):
     """An MLP over the agent's state features and mean action giving policy logits (the
     :class:`QHead` architecture, writing ``(group, "logits")``).
 
+    With ``detach_state`` the actor reads a detached copy of the state features: the policy
+    gradient and the entropy bonus train the actor's own layers only, and the shared trunk
+    (encoder, LSTM) is trained by the critic's TD loss alone.
+
     Example:
         >>> import torch
         >>> from tensordict import TensorDict
@@ -30,6 +34,7 @@ class ActorHead(QHead):
         layers: int = 2,
         group: str = "agents",
         state_key: NestedKey | None = None,
+        detach_state: bool = False,
     ) -> None:
         super().__init__(
             state_dim,
@@ -39,4 +44,5 @@ class ActorHead(QHead):
             group=group,
             state_key=state_key,
             out_key=(group, "logits"),
+            detach_state=detach_state,
         )

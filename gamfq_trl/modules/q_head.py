@@ -12,10 +12,14 @@ from torchrl.modules import MLP
 class _QNet(nn.Module):
     """torchrl's ``MLP`` over the concatenated inputs (same layers, initial weights and
     outputs as the hand-written MLP it replaced: measured). The wrapper only keeps the
-    parameter keys checkpoints hold (``q_head.module.net.0.weight``)."""
+    parameter keys checkpoints hold (``q_head.module.net.0.weight``). With ``detach_state``
+    the first input (the agent state) is detached: the gradient stops at these layers."""
 
-    def __init__(self, in_dim: int, hidden: int, n_actions: int, layers: int):
+    def __init__(
+        self, in_dim: int, hidden: int, n_actions: int, layers: int, detach_state: bool = False
+    ):
         super().__init__()
+        self.detach_state = detach_state
         self.net = MLP(
             in_features=in_dim,
             out_features=n_actions,
@@ -24,8 +28,10 @@ class _QNet(nn.Module):
             activation_class=nn.ReLU,
         )
 
-    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.net(*inputs)  # MLP concatenates several inputs on the last dim
+    def forward(self, state: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+        if self.detach_state:
+            state = state.detach()
+        return self.net(state, *rest)  # MLP concatenates several inputs on the last dim
 
 
 class QHead(TensorDictModule):
@@ -36,6 +42,9 @@ class QHead(TensorDictModule):
         state_dim: size of ``state_key`` (the LSTM hidden state by default).
         n_actions: number of discrete actions.
         mean_action: feed ``(group, "mean_action")`` (``False`` gives independent Q-learning).
+        detach_state: read a detached copy of the state: this head's loss then trains its own
+            layers only, not the trunk that wrote the state (MFAC's actor, see
+            :class:`~gamfq_trl.modules.ActorHead`).
 
     Reads ``(group, "hidden")`` [and ``(group, "mean_action")``]; writes
     ``(group, "action_value")`` ``[*B, n, A]``.
@@ -61,13 +70,14 @@ class QHead(TensorDictModule):
         group: str = "agents",
         state_key: NestedKey | None = None,
         out_key: NestedKey | None = None,
+        detach_state: bool = False,
     ) -> None:
         in_keys = [state_key or (group, "hidden")]
         if mean_action:
             in_keys.append((group, "mean_action"))
         in_dim = state_dim + (n_actions if mean_action else 0)
         super().__init__(
-            _QNet(in_dim, hidden, n_actions, layers),
+            _QNet(in_dim, hidden, n_actions, layers, detach_state),
             in_keys=in_keys,
             out_keys=[out_key or (group, "action_value")],
         )
