@@ -13,6 +13,7 @@ from gamfq_trl.evaluation.attacks import (
     AttackSpec,
     attack_counts,
     attack_rates,
+    attack_value_gap,
     covered_attack_cells,
 )
 from gamfq_trl.training.episode_stats import EpisodeTracker
@@ -172,3 +173,25 @@ def test_episode_tracker_accumulates_until_done() -> None:
     assert post["acc"] == "-"
     rec["red/attack_accuracy"] = 0.57
     assert _postfix(rec, ("red",), {})["acc"] == "57%"
+
+
+def test_attack_value_gap_reads_hits_misses_and_moves() -> None:
+    spec = AttackSpec.from_table("red", SMALL, "blue", 1)
+    hit = _attack(SMALL, (1, 0))
+    # agent 0: enemy east (one covered attack); agent 1: no enemy near (left out)
+    td = _td("red", "blue", [(10, 10), (3, 20)], [0, 0], [(11, 10)])
+    q = torch.zeros(1, 2, SMALL.n_actions)
+    q[0, :, : SMALL.attack_base] = 1.0  # moves
+    q[0, :, SMALL.attack_base :] = -1.0  # attacks that miss
+    q[0, :, hit] = 5.0
+    td.set(("red", "action_value"), q)
+    gap = attack_value_gap(td, spec)
+    assert gap["reach_steps"] == 1 and gap["hit"] == 5.0
+    assert gap["miss"] == -1.0 and gap["move"] == 1.0 and gap["argmax_hits"] == 1.0
+    q[0, 0, 0] = 9.0  # a move is now the largest
+    assert attack_value_gap(td, spec)["argmax_hits"] == 0.0
+    td.set(("red", "logits"), torch.zeros(1, 2, SMALL.n_actions))
+    assert attack_value_gap(td, spec, ("red", "logits"))["hit"] == 0.0
+    far = _td("red", "blue", [(3, 20)], [0], [(11, 10)])
+    far.set(("red", "action_value"), torch.zeros(1, 1, SMALL.n_actions))
+    assert attack_value_gap(far, spec) == {}

@@ -396,3 +396,14 @@ def _tournament_md(matches: list[FaceoffResult]) -> str:
         matches=matches,
         ratings=rating_tables(matches, n_boot=20),
     ).to_markdown()
+
+
+def test_q_gap_script_reads_a_run_and_refuses_bad_input(runs, capsys) -> None:
+    q_gap = _script("q_gap")
+    assert q_gap.main([str(runs["mfq"]), "--steps", "20", "--num-envs", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "red action_value:" in out and "blue action_value:" in out
+    assert q_gap.main([str(runs["mfq"]), "--steps", "0"]) == 2
+    assert q_gap.main(["no/such/run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: no/such/run: no such run directory")

@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 
 from .actions import ActionTable, attack_offsets, move_offsets
 
@@ -35,6 +36,7 @@ __all__ = [
     "attack_counts",
     "attack_rates",
     "attack_specs",
+    "attack_value_gap",
     "covered_attack_cells",
     "env_action_table",
 ]
@@ -157,4 +159,41 @@ def attack_rates(attacks: float, hits: float, reach: float) -> dict[str, float]:
         out["attack_accuracy"] = float(hits) / float(attacks)
     if reach > 0:
         out["reach_use"] = float(hits) / float(reach)
+    return out
+
+
+def attack_value_gap(
+    td: TensorDictBase, spec: AttackSpec, key: NestedKey | None = None
+) -> dict[str, float]:
+    """Does a network rank the attacks that hit above those that miss?
+
+    Over the alive agent-steps of ``spec.group`` with an enemy within attack reach, the mean
+    of ``td[key]`` (default ``(group, "action_value")``; MFAC's actor writes ``"logits"``)
+    over the attacks whose cell an enemy covers (``hit``), over the other attacks (``miss``)
+    and over the moves (``move``); ``argmax_hits``: the share of those steps whose largest
+    entry is a hitting attack; ``reach_steps``: how many steps. A Q network that learned to
+    aim has ``hit`` well above ``miss``; empty dict when no step has an enemy in reach.
+    """
+    values = td.get(key or (spec.group, "action_value"))
+    pos = td.get((spec.group, "position"))
+    mask = td.get((spec.group, "mask")).bool()
+    epos = td.get((spec.enemy, "position"))
+    emask = td.get((spec.enemy, "mask")).bool() & (epos >= 0).all(-1)
+    covered = covered_attack_cells(pos, spec.attacks.to(pos.device), epos, emask, spec.enemy_width)
+    reach = covered.any(-1) & mask
+    if not reach.any():
+        return {}
+    base, na = spec.attack_base, covered.shape[-1]
+    v, cov = values[reach], covered[reach]  # [m, A], [m, na]
+    attacks = v[:, base : base + na]
+    best = v.argmax(-1) - base
+    in_attacks = (best >= 0) & (best < na)
+    best_hits = in_attacks & cov.gather(-1, best.clamp(0, na - 1)[:, None])[:, 0]
+    out = {
+        "reach_steps": float(reach.sum()),
+        "hit": float(attacks[cov].mean()),
+        "move": float(v[:, :base].mean()) if base > 0 else float("nan"),
+        "argmax_hits": float(best_hits.float().mean()),
+    }
+    out["miss"] = float(attacks[~cov].mean()) if (~cov).any() else float("nan")
     return out
