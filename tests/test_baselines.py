@@ -4,6 +4,7 @@ one tiny training episode per algorithm and task."""
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 
@@ -292,3 +293,19 @@ def test_mfac_actor_detach_state_keeps_the_policy_gradient_out_of_the_trunk(deta
         p.grad = None
     agent.loss(td)["loss_critic"].backward()  # the critic trains the trunk either way
     assert sum(float(p.grad.abs().sum()) for p in trunk.values() if p.grad is not None) > 0
+
+
+@pytest.mark.slow
+def test_mfac_shared_trunk_washes_out_the_critics_hit_miss_gap():
+    """docs/reproduction.md "MFAC": on uniform-play battle data the critic learns which attacks
+    hit when trained alone or with the actor detached, not under the full loss through a
+    shared trunk (scripts/mfac_critic_check.py; ~40 s of one core)."""
+    spec = importlib.util.spec_from_file_location(
+        "_mfac_check", ROOT / "scripts" / "mfac_critic_check.py"
+    )
+    check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check)
+    gaps = {name: after for name, (_, after) in check.run_check(batches=4, epochs=2).items()}
+    shared = max(gaps["full loss, shared trunk"], 1e-4)
+    assert gaps["critic loss alone"] > 5 * shared
+    assert gaps["full loss, actor detached"] > 5 * shared
