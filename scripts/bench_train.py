@@ -38,6 +38,9 @@ from torchrl.envs import Compose, TransformedEnv
 from gamfq_trl.algorithms import build_agent
 from gamfq_trl.envs import make_env
 from gamfq_trl.training.config import TrainConfig
+from gamfq_trl.training.opponent_pool import SwitchablePolicy
+from gamfq_trl.training.sharing import acting_policy, share_network
+from gamfq_trl.training.train import use_shared_network
 
 
 def training_config(overrides: list[str]):
@@ -68,9 +71,15 @@ def algo_overrides(spec: str) -> list[str]:
     return [f"algo={name}"] + [f"algo.{o}" for o in opts.split(",") if o]
 
 
-def build(algo: str, task: str, env_overrides: dict | None = None) -> dict:
+def build(
+    algo: str, task: str, env_overrides: dict | None = None, joint_acting: bool = True
+) -> dict:
     """Env, agents and acting policy of ``algo`` (both groups; an :func:`algo_overrides`
-    spec); ``env_overrides``: extra ``make_env`` options (team sizes, map size)."""
+    spec); ``env_overrides``: extra ``make_env`` options (team sizes, map size).
+
+    As in training, the battle tasks share one network between the groups
+    (``train.shared_network``) and act for both in one pass (:class:`JointActing`);
+    ``joint_acting=False`` acts with one call per group instead (the code before it)."""
     torch.manual_seed(0)
     cfg = training_config([*algo_overrides(algo), f"env={task}"])
     opts = OmegaConf.to_container(cfg.algo, resolve=True)
@@ -83,8 +92,14 @@ def build(algo: str, task: str, env_overrides: dict | None = None) -> dict:
         **(env_overrides or {}),
     )
     agents = {g: build_agent(cfg.algo.name, base, g, opts) for g in base.group_names}
+    if use_shared_network(cfg):
+        agents = share_network(agents, base)
     env = TransformedEnv(base, Compose(*[p.clone() for a in agents.values() for p in a.primers]))
-    policy = TensorDictSequential(*[a.policy for a in agents.values()])
+    acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
+    if joint_acting:
+        policy = acting_policy(acting, agents)
+    else:
+        policy = TensorDictSequential(*acting.values())
     with torch.no_grad():
         data = env.rollout(50, policy, break_when_any_done=False)  # warm-up
     return {
@@ -111,7 +126,9 @@ def loss_sum(terms: dict) -> torch.Tensor:
 
 
 def time_update(p: dict, batch_size: int, updates: int) -> float:
-    """Seconds for one mini-batch update of every group (mean over ``updates``)."""
+    """Seconds for one mini-batch update of every group (mean over ``updates``); a network
+    shared by both groups is updated once per group, as training does (it draws twice the
+    mini-batches per collected step, one per group's side)."""
     flat = p["data"].reshape(-1)
     total = 0.0
     for agent in p["agents"].values():
@@ -136,13 +153,14 @@ def measure(
     repeats: int,
     env_overrides: dict | None = None,
     algos: tuple[str, ...] = DEFAULT_ALGOS,
+    joint_acting: bool = True,
 ) -> dict[str, dict[str, float]]:
     """Acting and update timings of ``algos`` (default GAMFQ and MFQ; :func:`algo_overrides`
     specs), interleaved, best of ``repeats``: ``acting_steps_s`` (world steps/s),
     ``update_s`` (one mini-batch of every group) and ``agents`` (mean alive agents per world
     step, all groups). ``env_overrides["num_envs"]`` worlds are stepped together;
     ``acting_steps_s`` counts each world's step."""
-    pipes = {a: build(a, task, env_overrides) for a in algos}
+    pipes = {a: build(a, task, env_overrides, joint_acting) for a in algos}
     acting = dict.fromkeys(algos, float("inf"))
     update = dict.fromkeys(algos, float("inf"))
     for _ in range(repeats):  # interleaved, best of N: the machine is noisy
@@ -187,6 +205,12 @@ def main() -> None:
         help="pipelines timed side by side, comma-separated; name:option=value;option=value "
         "sets algo options (default gamfq,mfq: the GAMFQ / MFQ comparison)",
     )
+    parser.add_argument(
+        "--per-group-acting",
+        action="store_true",
+        help="act with one policy call per group even where the groups share a network "
+        "(the code before JointActing; for before/after figures)",
+    )
     args = parser.parse_args()
     if args.num_envs < 1:
         parser.error(f"--num-envs {args.num_envs} must be >= 1")
@@ -197,7 +221,10 @@ def main() -> None:
         parser.error("--scale compares gamfq and mfq only; leave --algos out")
     torch.set_num_threads(args.threads)
     envs = {"num_envs": args.num_envs} if args.num_envs > 1 else None
-    base = measure(args.task, args.steps, args.updates, args.batch_size, args.repeats, envs, algos)
+    joint = not args.per_group_acting
+    base = measure(
+        args.task, args.steps, args.updates, args.batch_size, args.repeats, envs, algos, joint
+    )
     res = {}
     for a, m in base.items():
         r = {"acting_steps_s": m["acting_steps_s"]}
@@ -209,6 +236,7 @@ def main() -> None:
     print(
         f"task={args.task} batch_size={args.batch_size} replay_ratio={args.replay_ratio}"
         f" threads={args.threads} num_envs={args.num_envs}"
+        f" acting={'joint' if joint else 'per-group'}"
     )
     rows = [
         ("acting world steps/s", "acting_steps_s"),
@@ -264,6 +292,7 @@ def print_scale(base: dict, args: argparse.Namespace) -> None:
                 "map_size": size,
                 **({"num_envs": args.num_envs} if args.num_envs > 1 else {}),
             },
+            joint_acting=not args.per_group_acting,
         )
     print(
         "\nscale (battle; acting agent-steps/s, training agent-samples/s, episode us per agent-step)"

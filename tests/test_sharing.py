@@ -101,3 +101,66 @@ def test_shared_network_learns_from_the_live_side_against_a_snapshot(tmp_path):
 def _train(run_dir, extra):
     train(compose_config([*TINY, *extra]), run_dir)
     return run_dir
+
+
+# POMFQ samples its mean action from the Dirichlet even when greedy: only its deterministic
+# entries (the embedding, the next Dirichlet counts) can match between the two ways
+POMFQ_SAMPLED = ("mean_action", "action_value", "action", "action_entropy")
+
+
+@pytest.mark.parametrize(
+    ("algo", "opts", "sampled"),
+    [
+        ("mfq", {**MFQ, "recurrent": True}, ()),
+        ("gamfq", {"hidden": 16}, ()),
+        ("pomfq", {"hidden": 16}, POMFQ_SAMPLED),
+    ],
+)
+def test_joint_acting_matches_one_call_per_group(algo, opts, sampled):
+    """Both groups of a shared network in one pass act as two separate calls do (greedy, so
+    no noise), on 2 worlds; with a snapshot playing one group it falls back to two calls."""
+    from tensordict.nn import TensorDictSequential
+    from tensordict.nn.probabilistic import set_interaction_type
+    from torchrl.envs import Compose, TransformedEnv
+
+    from gamfq_trl.training.opponent_pool import SwitchablePolicy
+    from gamfq_trl.training.sharing import JointActing, acting_policy
+
+    torch.manual_seed(0)
+    env = make_env(task="battle", n_red=4, n_blue=4, map_size=16, seed=0, num_envs=2)
+    agents = share_network({g: build_agent(algo, env, g, opts) for g in env.group_names}, env)
+    acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
+    joint = acting_policy(acting, agents)
+    assert isinstance(joint, JointActing)
+    sequential = TensorDictSequential(*acting.values())
+    primers = [p.clone() for a in agents.values() for p in a.primers]
+    td = (TransformedEnv(env, Compose(*primers)) if primers else env).reset()
+    for g in env.group_names:  # different inputs per group and world
+        td[g, "observation"] = torch.randn_like(td[g, "observation"])
+        if opts.get("recurrent"):
+            for k in ("lstm_h", "lstm_c"):
+                td[g, k] = torch.randn(2, 4, 16)
+    with torch.no_grad():
+        for k, v in acting["blue"].frozen.state_dict().items():
+            v.add_(0.5 * torch.randn_like(v)) if v.is_floating_point() else None
+        for snapshot in (False, True):
+            acting["blue"].use_snapshot = snapshot
+            with set_interaction_type("deterministic"):
+                got, want = joint(td.clone()), sequential(td.clone())
+            keys = [k for k in sequential.out_keys if k in want.keys(True, True)]
+            keys = [k for k in keys if k[-1] not in sampled]
+            assert len(keys) >= 4
+            for key in keys:
+                torch.testing.assert_close(got[key], want[key], msg=str(key))
+            assert not torch.equal(got["red", "action_value"], got["blue", "action_value"])
+
+
+def test_joint_acting_refuses_a_policy_reading_other_groups():
+    from tensordict.nn import TensorDictModule
+
+    from gamfq_trl.training.opponent_pool import SwitchablePolicy
+    from gamfq_trl.training.sharing import JointActing
+
+    peek = TensorDictModule(torch.nn.Identity(), [("blue", "x")], [("red", "y")])
+    with pytest.raises(ValueError, match="only 'red' entries"):
+        JointActing({"red": SwitchablePolicy(peek), "blue": SwitchablePolicy(peek)}, "red", "blue")

@@ -58,7 +58,7 @@ def build_q_agent(
         selector=selector,
         reward_scale=resolve_reward_scale(env, cfg),
         group=group,
-        **(loss_options or {}),
+        **{"share_next_mean_action": cfg.share_next_mean_action, **(loss_options or {})},
     )
     agent = GroupAgent(
         group=group,

@@ -53,7 +53,10 @@ def build(env: Any, group: str, cfg: POMFQConfig) -> GroupAgent:
         group,
         cfg,
         {"mean_action": dirichlet},
-        loss_options={"reuse_mean_action": not cfg.resample_mean_action},
+        loss_options={
+            "reuse_mean_action": not cfg.resample_mean_action,
+            "share_next_mean_action": not cfg.resample_mean_action,
+        },
     )
 
 

@@ -78,6 +78,44 @@ def network_given(network: TensorDictModuleBase, key: NestedKey) -> TensorDictSe
     return TensorDictSequential(*[m for i, m in enumerate(mods) if i not in skip])
 
 
+def value_given(
+    network: TensorDictModuleBase, key: NestedKey, value_key: NestedKey
+) -> TensorDictSequential | None:
+    """The modules of ``network`` that compute ``value_key`` once ``key`` (the mean action) is
+    given, for a pass that learns nothing: the module that writes ``key`` is dropped, and with
+    it every module whose outputs only it (or other dropped modules) read, learned or not
+    (GAMFQ's message, GAT and hard attention). ``None`` when no top-level module writes
+    ``key`` or ``network`` is not a ``TensorDictSequential``.
+
+    The loss's online pass on ``s'`` only ranks the next actions for the Boltzmann / double
+    target; with the target pass's draw of the next mean action given, it skips GAMFQ's
+    attention (a third of that pass) and is the same value for MFQ, whose mean action has no
+    parameters. Unlike :func:`network_given`, the result must not be trained through.
+
+    Example:
+        >>> from gamfq_trl.modules import MeanActionAggregator, QHead
+        >>> net = TensorDictSequential(MeanActionAggregator(group="red"),
+        ...     QHead(state_dim=6, n_actions=5, group="red", state_key=("red", "observation")))
+        >>> value_given(net, ("red", "mean_action"), ("red", "action_value")).in_keys
+        [('red', 'observation'), ('red', 'mean_action')]
+    """
+    key, value_key = unravel_key(key), unravel_key(value_key)
+    if not isinstance(network, TensorDictSequential):
+        return None
+    children = network.module
+    mods = list(children.values()) if isinstance(children, nn.ModuleDict) else list(children)
+    outs = [{unravel_key(k) for k in m.out_keys} for m in mods]
+    if not any(key in o for o in outs):
+        return None
+    needed, keep = {value_key}, []
+    for m, o in zip(reversed(mods), reversed(outs), strict=True):
+        if key in o or not (o & needed):
+            continue
+        keep.append(m)
+        needed |= {unravel_key(k) for k in m.in_keys}
+    return TensorDictSequential(*reversed(keep))
+
+
 class DiscountedTD0Estimator(TD0Estimator):
     """torchrl's ``TD0Estimator`` that also takes a per-sample discount.
 
@@ -164,7 +202,15 @@ class MeanFieldDQNLoss(GroupLoss):
     transition's entries, so the result is the same algorithm); with a stochastic mean action
     (POMFQ's ``U`` Dirichlet samples) this saves two of the three draws per mini-batch.
     ``False`` (the default of the loss, and GAMFQ's necessity: its gate is trained through
-    the mean action) re-runs the whole network in all three passes.
+    the mean action) re-runs the whole network on ``s``.
+
+    ``share_next_mean_action=True`` (default): whatever ``reuse_mean_action``, the online pass
+    on ``s'``, which only ranks the next actions for the Boltzmann / double target, takes the
+    target pass's draw of ``a~'`` and skips the modules that only serve the mean action
+    (:func:`value_given`; GAMFQ's message, GAT and hard attention: about 8% of its update).
+    For MFQ this is the same value (its mean action has no parameters); for GAMFQ the policy
+    and the value of Eq. 17 then see one draw of the gate instead of two independent ones.
+    ``False`` re-runs the whole online network on ``s'`` with its own draw.
 
     Gate terms (GAMFQ's hard attention, ``algo.gate``; README "GAMFQ's gate"), each returned
     as its own ``loss_*`` entry, which the training loop adds to ``loss``:
@@ -197,6 +243,8 @@ class MeanFieldDQNLoss(GroupLoss):
         reuse_mean_action: read the stored acting mean action on ``s`` and draw one for
             both passes on ``s'`` (above); raises ``ValueError`` when the network's mean
             action cannot be taken as given (:func:`network_given`).
+        share_next_mean_action: the online pass on ``s'`` takes the target pass's ``a~'``
+            (above).
         group: sets the default keys to ``(group, ...)``.
 
     Example:
@@ -284,6 +332,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_prior: float = 0.1,
         gate_score_coef: float = 0.0,
         reuse_mean_action: bool = False,
+        share_next_mean_action: bool = True,
         group: str | None = None,
     ) -> None:
         super().__init__()
@@ -314,9 +363,11 @@ class MeanFieldDQNLoss(GroupLoss):
             self._set_group_keys(group)
         self.loss_mask_key = None  # we mask explicitly with the acting step's alive mask
         self.reuse_mean_action = bool(reuse_mean_action)
+        self.share_next_mean_action = bool(share_next_mean_action) or self.reuse_mean_action
         # (mean-action key, the network without the modules writing it): a plain tuple, so
         # the shared sub-modules are not registered twice
         self._given: tuple[NestedKey, TensorDictSequential] | None = None
+        self._ranking: tuple[tuple, TensorDictSequential | None] | None = None
         if self.reuse_mean_action:
             self._network_given_mean_action()  # fail here if it cannot be taken as given
 
@@ -327,6 +378,13 @@ class MeanFieldDQNLoss(GroupLoss):
         if self._given is None or self._given[0] != key:
             self._given = (key, network_given(self.q_network, key))
         return self._given[1]
+
+    def _next_ranking_network(self) -> TensorDictSequential | None:
+        """:func:`value_given` of the Q network for the current keys (cached)."""
+        keys = (self.tensor_keys.mean_action, self.tensor_keys.action_value)
+        if self._ranking is None or self._ranking[0] != keys:
+            self._ranking = (keys, value_given(self.q_network, *keys))
+        return self._ranking[1]
 
     @property
     def temperature(self) -> float:
@@ -434,13 +492,17 @@ class MeanFieldDQNLoss(GroupLoss):
             if self.target == "max":
                 value = next_q_target.max(-1, keepdim=True).values
             else:
-                if given is None:
+                # the online pass on s' takes the target pass's draw of a~' (one draw of the
+                # next mean field for the policy and the value, as in MF-Q's v(s')), so it
+                # skips the mean-action modules (GAMFQ's attention: :func:`value_given`)
+                ranking = self._next_ranking_network() if self.share_next_mean_action else None
+                if ranking is None:
                     next_q = self._q_values(next_td, self.q_network_params)
-                else:  # the online pass on s' takes the target pass's draw of a~'
+                else:
                     shared = next_td.copy()
                     key = self.tensor_keys.mean_action
                     shared.set(key, next_target.get(key))
-                    next_q = self._run_network(shared, self.q_network_params, given).get(
+                    next_q = self._run_network(shared, self.q_network_params, ranking).get(
                         self.tensor_keys.action_value
                     )
                 temperature = self.temperature if self.target == "boltzmann" else 0.0

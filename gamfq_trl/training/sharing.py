@@ -16,12 +16,20 @@ from __future__ import annotations
 
 from typing import Any
 
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 
 from gamfq_trl.algorithms import GroupAgent
 
-__all__ = ["SYMMETRIC_TASKS", "GroupSwap", "share_network", "swap_groups"]
+__all__ = [
+    "SYMMETRIC_TASKS",
+    "GroupSwap",
+    "JointActing",
+    "acting_policy",
+    "share_network",
+    "swap_groups",
+]
 
 SYMMETRIC_TASKS = ("battle", "battle_gathering")
 """Tasks whose two groups are the same agent type (one network can play both)."""
@@ -121,3 +129,83 @@ def share_network(agents: dict[str, GroupAgent], env: Any) -> dict[str, GroupAge
         shared_with=owner,
     )
     return agents
+
+
+class JointActing(TensorDictModuleBase):
+    """Acting for both groups of a shared network in one forward pass.
+
+    ``acting`` holds one switchable policy per group (``owner`` first; see
+    :class:`~gamfq_trl.training.opponent_pool.SwitchablePolicy`); the other group's plays the
+    owner's network through :class:`GroupSwap`. While neither plays a pool snapshot, the two
+    groups' inputs are concatenated along the world dimension and the owner's live policy runs
+    once on ``2 B`` worlds, instead of once per group on ``B``: the policy's cost on this
+    CPU is mostly per-op overhead at 25 agents, so one pass over 50 costs little more than one
+    over 25 (``scripts/bench_train.py``). Otherwise it calls each group's policy in turn.
+
+    This is exact in distribution, not bit for bit: the exploration noise is drawn in another
+    order than with two calls. It needs a policy that reads and writes only its own group's
+    entries (and ``("next", group, ...)`` ones), which every algorithm here does.
+    """
+
+    def __init__(self, acting: dict[str, Any], owner: str, other: str) -> None:
+        super().__init__()
+        self.owner, self.other = owner, other
+        self.groups = list(acting)
+        self.acting = torch.nn.ModuleDict(acting)
+        live = acting[owner].live
+        for key in [*live.in_keys, *live.out_keys]:
+            if _group_of(key) != owner:
+                raise ValueError(
+                    f"JointActing needs a policy that reads and writes only {owner!r} entries; "
+                    f"it has {key!r}"
+                )
+        self.in_keys = [k for p in acting.values() for k in p.in_keys]
+        self.out_keys = [k for p in acting.values() for k in p.out_keys]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Act for every group (one joint pass unless a group plays a snapshot)."""
+        if any(p.use_snapshot for p in self.acting.values()):
+            for g in self.groups:
+                tensordict = self.acting[g](tensordict)
+            return tensordict
+        live = self.acting[self.owner].live
+        owner, other = self.owner, self.other
+        worlds = tensordict.batch_size[0]
+        joint = TensorDict({}, batch_size=[2 * worlds], device=tensordict.device)
+        for prefix in ((), ("next",)):
+            reads = {k[len(prefix) + 1 :] for k in live.in_keys if _prefix(k) == prefix}
+            if not reads:
+                continue
+            mine = tensordict.get((*prefix, owner)).select(*reads, strict=False)
+            theirs = tensordict.get((*prefix, other)).select(*reads, strict=False)
+            joint.set((*prefix, owner), torch.cat([mine, theirs], 0))
+        out = live(joint)
+        for key in live.out_keys:
+            value = out.get(key, None)
+            if value is None:
+                continue
+            prefix, leaf = _prefix(key), key[len(_prefix(key)) + 1 :]
+            tensordict.set((*prefix, owner, *leaf), value[:worlds])
+            tensordict.set((*prefix, other, *leaf), value[worlds:])
+        return tensordict
+
+
+def _prefix(key: Any) -> tuple:
+    """``("next",)`` for a ``("next", group, ...)`` key, else ``()``."""
+    return ("next",) if isinstance(key, tuple) and key[0] == "next" else ()
+
+
+def _group_of(key: Any) -> Any:
+    key = (key,) if isinstance(key, str) else key
+    key = key[1:] if key[0] == "next" else key
+    return key[0] if len(key) > 1 else None
+
+
+def acting_policy(acting: dict[str, Any], agents: dict[str, GroupAgent]) -> TensorDictModuleBase:
+    """The collector's policy over the groups' switchable policies ``acting``: a
+    :class:`JointActing` when the second group plays the first's network
+    (``train.shared_network``), else the policies in sequence."""
+    groups = list(acting)
+    if len(groups) == 2 and agents[groups[1]].shared_with == groups[0]:
+        return JointActing(acting, groups[0], groups[1])
+    return TensorDictSequential(*acting.values())

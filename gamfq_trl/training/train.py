@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, TransformedEnv
@@ -51,7 +50,12 @@ from gamfq_trl.training.run_state import (
     restore_run_state,
     trim_logs,
 )
-from gamfq_trl.training.sharing import SYMMETRIC_TASKS, share_network, swap_groups
+from gamfq_trl.training.sharing import (
+    SYMMETRIC_TASKS,
+    acting_policy,
+    share_network,
+    swap_groups,
+)
 from gamfq_trl.training.team_reward import mix_team_reward
 from gamfq_trl.training.weights import EVAL_WEIGHTS, average_snapshots, snapshot_files
 
@@ -412,7 +416,7 @@ class SelfPlayTraining:
         self.buffers = make_buffers(agents, t, device)
         self.collector = Collector(
             env,
-            TensorDictSequential(*self.acting.values()),
+            acting_policy(self.acting, agents),
             frames_per_batch=int(t.steps_per_batch) * self.base_env.num_envs,
             total_frames=-1,
             env_device="cpu",
