@@ -141,8 +141,9 @@ def test_joint_acting_matches_one_call_per_group(algo, opts, sampled):
             for k in ("lstm_h", "lstm_c"):
                 td[g, k] = torch.randn(2, 4, 16)
     with torch.no_grad():
-        for k, v in acting["blue"].frozen.state_dict().items():
-            v.add_(0.5 * torch.randn_like(v)) if v.is_floating_point() else None
+        for v in acting["blue"].frozen.state_dict().values():
+            if v.is_floating_point():
+                v.add_(0.5 * torch.randn_like(v))
         for snapshot in (False, True):
             acting["blue"].use_snapshot = snapshot
             with set_interaction_type("deterministic"):

@@ -328,3 +328,19 @@ def test_lr_end_decays_the_learning_rate_to_its_end(tmp_path):
         assert [g["lr"] for g in group["optimizer"]["param_groups"]] == [pytest.approx(1e-4)]
     with pytest.raises(ValueError, match="lr_end"):
         train(compose_config([*TINY, "algo.lr=1e-4", "algo.lr_end=1e-3"]), tmp_path / "bad")
+
+
+def test_resume_of_a_run_saved_before_an_option_existed(tmp_path):
+    """A checkpoint whose algo config lacks ``share_next_mean_action`` (saved before the
+    option) resumes only with the value it trained with, and the error names the option."""
+    run_dir, _ = run(tmp_path)
+    last = run_dir / "checkpoints" / "final.pt"
+    state = torch.load(last, weights_only=False)
+    del state["config"]["algo"]["share_next_mean_action"]
+    (run_dir / "checkpoints" / "last.pt").parent.mkdir(exist_ok=True)
+    torch.save(state, run_dir / "checkpoints" / "last.pt")
+    base = [*TINY, *SMALL_NETS, "train.episodes=3", f"train.resume={run_dir}"]
+    with pytest.raises(ValueError, match=r"share_next_mean_action.*share_next_mean_action=False"):
+        train(compose_config(base), run_dir)
+    train(compose_config([*base, "algo.share_next_mean_action=false"]), run_dir)
+    assert len(read_episode_log(run_dir / "episodes.jsonl")) == 3

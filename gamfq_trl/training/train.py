@@ -298,6 +298,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return SelfPlayTraining(cfg, run_dir).run()
 
 
+LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
+    "algo": {"share_next_mean_action": False},
+}
+"""Options added after runs were saved, with the value that reproduces how those runs
+trained: a checkpoint whose config lacks one resumes only with that value (e.g.
+``algo.share_next_mean_action=false`` for a run started before 2026-12-17)."""
+
+
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
     """The run directory and, with ``train.resume``, the checkpoint state to continue from
     (``last.pt``, or ``last.prev.pt`` when ``last.pt`` cannot be read). The resumed run must
@@ -310,10 +318,15 @@ def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | 
         (run_dir / CHECKPOINT_DIR / "last.pt").unlink(missing_ok=True)
     saved = state["config"]
     for key in ("env", "algo"):
-        if saved[key] != OmegaConf.to_container(cfg[key], resolve=True):
+        mine = OmegaConf.to_container(cfg[key], resolve=True)
+        theirs = {**LEGACY_OPTIONS.get(key, {}), **saved[key]}
+        theirs = {k: v for k, v in theirs.items() if k in mine or k in saved[key]}
+        if theirs != mine:
+            diff = sorted(k for k in {*mine, *theirs} if mine.get(k) != theirs.get(k))
+            shown = ", ".join(f"{key}.{k}={theirs.get(k)!r}" for k in diff[:4])
             raise ValueError(
-                f"train.resume={run_dir}: its {key} config differs from this run's; "
-                f"resume with the same {key} options"
+                f"train.resume={run_dir}: its {key} config differs from this run's in "
+                f"{', '.join(diff)}; resume with the same {key} options (it ran with {shown})"
             )
     return run_dir, state
 
