@@ -75,9 +75,14 @@ def test_gamfq_attention_runs_once_less_per_loss_call(share, passes):
 
 def test_mfq_loss_is_the_same_either_way():
     """MFQ's mean action has no parameters: sharing the target's draw changes nothing."""
+    agents, td = rollout("mfq")
+    loss = agents[G].loss
+    assert loss.share_next_mean_action  # MFQ has no option: always on
+    mean_action = count_calls(agents[G].value_network.module["mean_action"])
     losses = []
     for share in (True, False):
-        agents, td = rollout("mfq", share_next_mean_action=share)
+        loss.share_next_mean_action = share
         torch.manual_seed(3)
-        losses.append(agents[G].loss(batch_of(agents[G], td))["loss"])
+        losses.append(loss(batch_of(agents[G], td))["loss"])
+    assert mean_action[0] == 2 + 3  # shared: online s and target s'; then all three passes
     torch.testing.assert_close(losses[0], losses[1])

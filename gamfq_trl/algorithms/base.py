@@ -49,10 +49,6 @@ class QAlgorithmConfig:
             battle_gathering, a prey kill on predator_prey), so the largest reward is 1 (NOTES
             §7 found scaled rewards with a Huber loss the most robust). See
             :func:`resolve_reward_scale`.
-        share_next_mean_action: the loss's online pass on ``s'`` (which ranks the next
-            actions for the Boltzmann / double target) takes the target pass's draw of the
-            next mean action instead of drawing its own; it then skips GAMFQ's attention
-            (``MeanFieldDQNLoss(share_next_mean_action=...)``). Same value for MFQ.
     """
 
     hidden: int = 64
@@ -71,7 +67,6 @@ class QAlgorithmConfig:
     epsilon_end: float = 0.05
     grad_clip: float = 10.0
     reward_scale: float | None = None
-    share_next_mean_action: bool = True
 
     def __post_init__(self) -> None:
         """Reject values that cannot work, with a one-line message naming the option."""

@@ -74,6 +74,10 @@ class GAMFQConfig(QAlgorithmConfig):
         gate_budget: the budget's keep probability ``p``.
         gate_budget_coef: weight of the budget's KL term.
         gate_score_coef: weight of the score-function term.
+        share_next_mean_action: the loss's online pass on ``s'`` (which only ranks the next
+            actions for the Boltzmann / double target) takes the target pass's draw of the
+            gated mean action and skips the attention there; ``False``: it draws its own
+            gates (the loss before 2026-12-17). See ``MeanFieldDQNLoss``.
     """
 
     gat_hidden: int = 64
@@ -83,6 +87,7 @@ class GAMFQConfig(QAlgorithmConfig):
     gate_budget: float = 0.1
     gate_budget_coef: float = 0.1
     gate_score_coef: float = 1.0
+    share_next_mean_action: bool = True
 
     def __post_init__(self) -> None:
         """Check the shared options, then the GAT's and the gate's."""

@@ -19,9 +19,11 @@ from gamfq_trl.modules import MeanActionAggregator, RandomGate
 class RandomGateConfig(QAlgorithmConfig):
     """Attributes:
     keep_probability: probability of keeping each neighbour (0.5: the authors' code).
+    share_next_mean_action: as in :class:`~gamfq_trl.algorithms.gamfq.GAMFQConfig`.
     """
 
     keep_probability: float = 0.5
+    share_next_mean_action: bool = True
 
 
 def build(env: Any, group: str, cfg: RandomGateConfig) -> GroupAgent:

@@ -58,7 +58,13 @@ def build_q_agent(
         selector=selector,
         reward_scale=resolve_reward_scale(env, cfg),
         group=group,
-        **{"share_next_mean_action": cfg.share_next_mean_action, **(loss_options or {})},
+        # the online pass on s' takes the target's draw of a~' (MeanFieldDQNLoss); only the
+        # algorithms with a stochastic mean action (GAMFQ's gates) have an option for it:
+        # for the others it is the same loss either way
+        **{
+            "share_next_mean_action": getattr(cfg, "share_next_mean_action", True),
+            **(loss_options or {}),
+        },
     )
     agent = GroupAgent(
         group=group,
