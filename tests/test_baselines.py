@@ -268,7 +268,7 @@ def test_mfac_entropy_weight_follows_the_exploration_schedule():
     agent.set_progress(3.0)  # past the schedule: the end value
     end = agent.loss(td)
     torch.testing.assert_close(end["loss_entropy"], -0.01 * end["entropy"])
-    fixed = build_agent("mfac", base, "red", {"entropy_coef": 0.08})
+    fixed = build_agent("mfac", base, "red", {"entropy_coef": 0.08, "entropy_coef_end": None})
     fixed.set_progress(1.0)
     assert fixed.loss.entropy_coef == pytest.approx(0.08)  # no end value: constant
     with pytest.raises(ValueError, match=r"algo.entropy_coef_end=-0.1 is not allowed"):

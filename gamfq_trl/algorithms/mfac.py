@@ -28,6 +28,12 @@ from gamfq_trl.objectives import MeanFieldActorCriticLoss
 class MFACConfig(QAlgorithmConfig):
     """MFAC settings (NOTES §4).
 
+    The defaults since 2026-12-17 (``actor_detach_state=True``, ``n_step=16``,
+    ``entropy_coef_end=0.02``) are the first setting here whose MFAC teams learn to fight in
+    self-play (3 of 3 seeds on battle; docs/reproduction.md "MFAC"); Yang et al.'s one-step
+    form with a shared trunk is ``algo.actor_detach_state=false algo.n_step=1
+    algo.entropy_coef_end=null``, which did not learn at this schedule.
+
     Attributes:
         actor_temperature: softmax temperature of the actor (0.1).
         value_coef: critic loss weight (0.1).
@@ -46,9 +52,9 @@ class MFACConfig(QAlgorithmConfig):
     actor_temperature: float = 0.1
     value_coef: float = 0.1
     entropy_coef: float = 0.08
-    entropy_coef_end: float | None = None
-    actor_detach_state: bool = False
-    n_step: int = 1
+    entropy_coef_end: float | None = 0.02
+    actor_detach_state: bool = True
+    n_step: int = 16
 
 
 def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
