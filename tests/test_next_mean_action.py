@@ -1,7 +1,7 @@
-"""The loss's online pass on ``s'`` takes the target pass's draw of the next mean action
-(``algo.share_next_mean_action``, default on): it skips the modules that only serve the mean
-action (GAMFQ's message, GAT and hard attention), gives MFQ the same loss, and stays
-switchable."""
+"""The loss's online pass on ``s'`` can take the target pass's draw of the next mean action
+(``MeanFieldDQNLoss(share_next_mean_action=True)``): it then skips the modules that only serve
+the mean action (GAMFQ's message, GAT and hard attention). MFQ always does (the same loss);
+GAMFQ only with ``algo.share_next_mean_action=true`` (off by default: it learned slower)."""
 
 from __future__ import annotations
 
@@ -30,6 +30,11 @@ def rollout(algo: str, steps: int = 8, **opts) -> tuple[dict[str, GroupAgent], T
 
 def batch_of(agent: GroupAgent, td: TensorDictBase) -> TensorDictBase:
     return td.reshape(-1).select(*agent.loss.in_keys, strict=False)
+
+
+def test_gamfq_draws_its_own_next_gates_by_default():
+    agents, _ = rollout("gamfq")
+    assert agents[G].loss.share_next_mean_action is False
 
 
 def test_value_given_drops_what_only_the_mean_action_reads():

@@ -341,6 +341,6 @@ def test_resume_of_a_run_saved_before_an_option_existed(tmp_path):
     torch.save(state, run_dir / "checkpoints" / "last.pt")
     base = [*TINY, *SMALL_NETS, "train.episodes=3", f"train.resume={run_dir}"]
     with pytest.raises(ValueError, match=r"share_next_mean_action.*share_next_mean_action=False"):
-        train(compose_config(base), run_dir)
-    train(compose_config([*base, "algo.share_next_mean_action=false"]), run_dir)
+        train(compose_config([*base, "algo.share_next_mean_action=true"]), run_dir)
+    train(compose_config(base), run_dir)  # the default is the value it trained with
     assert len(read_episode_log(run_dir / "episodes.jsonl")) == 3

@@ -76,8 +76,10 @@ class GAMFQConfig(QAlgorithmConfig):
         gate_score_coef: weight of the score-function term.
         share_next_mean_action: the loss's online pass on ``s'`` (which only ranks the next
             actions for the Boltzmann / double target) takes the target pass's draw of the
-            gated mean action and skips the attention there; ``False``: it draws its own
-            gates (the loss before 2026-12-17). See ``MeanFieldDQNLoss``.
+            gated mean action and skips the attention there (~8% of the update); ``False``
+            (default): it draws its own gates. Measured on battle (seeds 0 and 1, 400
+            episodes), ``True`` learned slower and ended weaker against ``scripted``
+            (docs/learning.md "One draw of the next mean action"). See ``MeanFieldDQNLoss``.
     """
 
     gat_hidden: int = 64
@@ -87,7 +89,7 @@ class GAMFQConfig(QAlgorithmConfig):
     gate_budget: float = 0.1
     gate_budget_coef: float = 0.1
     gate_score_coef: float = 1.0
-    share_next_mean_action: bool = True
+    share_next_mean_action: bool = False
 
     def __post_init__(self) -> None:
         """Check the shared options, then the GAT's and the gate's."""

@@ -23,7 +23,7 @@ class RandomGateConfig(QAlgorithmConfig):
     """
 
     keep_probability: float = 0.5
-    share_next_mean_action: bool = True
+    share_next_mean_action: bool = False
 
 
 def build(env: Any, group: str, cfg: RandomGateConfig) -> GroupAgent:

@@ -58,9 +58,9 @@ def build_q_agent(
         selector=selector,
         reward_scale=resolve_reward_scale(env, cfg),
         group=group,
-        # the online pass on s' takes the target's draw of a~' (MeanFieldDQNLoss); only the
-        # algorithms with a stochastic mean action (GAMFQ's gates) have an option for it:
-        # for the others it is the same loss either way
+        # the online pass on s' takes the target's draw of a~' (MeanFieldDQNLoss): the same
+        # loss, cheaper, where the mean action is a parameter-free function of the
+        # transition (MFQ); the algorithms with stochastic gates have an option for it
         **{
             "share_next_mean_action": getattr(cfg, "share_next_mean_action", True),
             **(loss_options or {}),

@@ -204,13 +204,15 @@ class MeanFieldDQNLoss(GroupLoss):
     ``False`` (the default of the loss, and GAMFQ's necessity: its gate is trained through
     the mean action) re-runs the whole network on ``s``.
 
-    ``share_next_mean_action=True`` (default): whatever ``reuse_mean_action``, the online pass
-    on ``s'``, which only ranks the next actions for the Boltzmann / double target, takes the
+    ``share_next_mean_action=True``: whatever ``reuse_mean_action``, the online pass on
+    ``s'``, which only ranks the next actions for the Boltzmann / double target, takes the
     target pass's draw of ``a~'`` and skips the modules that only serve the mean action
     (:func:`value_given`; GAMFQ's message, GAT and hard attention: about 8% of its update).
-    For MFQ this is the same value (its mean action has no parameters); for GAMFQ the policy
-    and the value of Eq. 17 then see one draw of the gate instead of two independent ones.
-    ``False`` re-runs the whole online network on ``s'`` with its own draw.
+    For a mean action without parameters or noise (MFQ) this is the same value, and MFQ's
+    builder turns it on; for GAMFQ the policy and the value of Eq. 17 then see one draw of
+    the gate instead of two independent ones, which learned slower on battle (2 seeds;
+    docs/learning.md). ``False`` (default, unless ``reuse_mean_action``) re-runs the whole
+    online network on ``s'`` with its own draw.
 
     Gate terms (GAMFQ's hard attention, ``algo.gate``; README "GAMFQ's gate"), each returned
     as its own ``loss_*`` entry, which the training loop adds to ``loss``:
@@ -332,7 +334,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_prior: float = 0.1,
         gate_score_coef: float = 0.0,
         reuse_mean_action: bool = False,
-        share_next_mean_action: bool = True,
+        share_next_mean_action: bool = False,
         group: str | None = None,
     ) -> None:
         super().__init__()

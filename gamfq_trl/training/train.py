@@ -302,8 +302,9 @@ LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
     "algo": {"share_next_mean_action": False},
 }
 """Options added after runs were saved, with the value that reproduces how those runs
-trained: a checkpoint whose config lacks one resumes only with that value (e.g.
-``algo.share_next_mean_action=false`` for a run started before 2026-12-17)."""
+trained: a checkpoint whose config lacks one resumes only with that value
+(``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
+2026-12-17)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
