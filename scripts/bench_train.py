@@ -5,6 +5,7 @@ averaging (MFQ), measured side by side in one run.
     python scripts/bench_train.py --steps 300 --updates 30 --threads 2
     python scripts/bench_train.py --scale           # + battle 81 v 81 (map 45), 256 v 256 (map 80)
     python scripts/bench_train.py --num-envs 4      # acting on 4 worlds per step (env.num_envs)
+    python scripts/bench_train.py --joint-acting    # both teams in one pass (train.joint_acting)
     python scripts/bench_train.py --algos pomfq,pomfq:resample_mean_action=true  # any algos
 
 
@@ -72,14 +73,14 @@ def algo_overrides(spec: str) -> list[str]:
 
 
 def build(
-    algo: str, task: str, env_overrides: dict | None = None, joint_acting: bool = True
+    algo: str, task: str, env_overrides: dict | None = None, joint_acting: bool = False
 ) -> dict:
     """Env, agents and acting policy of ``algo`` (both groups; an :func:`algo_overrides`
     spec); ``env_overrides``: extra ``make_env`` options (team sizes, map size).
 
     As in training, the battle tasks share one network between the groups
-    (``train.shared_network``) and act for both in one pass (:class:`JointActing`);
-    ``joint_acting=False`` acts with one call per group instead (the code before it)."""
+    (``train.shared_network``); ``joint_acting=True`` acts for both in one pass
+    (``train.joint_acting``, :class:`JointActing`) instead of one call per group."""
     torch.manual_seed(0)
     cfg = training_config([*algo_overrides(algo), f"env={task}"])
     opts = OmegaConf.to_container(cfg.algo, resolve=True)
@@ -153,7 +154,7 @@ def measure(
     repeats: int,
     env_overrides: dict | None = None,
     algos: tuple[str, ...] = DEFAULT_ALGOS,
-    joint_acting: bool = True,
+    joint_acting: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Acting and update timings of ``algos`` (default GAMFQ and MFQ; :func:`algo_overrides`
     specs), interleaved, best of ``repeats``: ``acting_steps_s`` (world steps/s),
@@ -206,10 +207,9 @@ def main() -> None:
         "sets algo options (default gamfq,mfq: the GAMFQ / MFQ comparison)",
     )
     parser.add_argument(
-        "--per-group-acting",
+        "--joint-acting",
         action="store_true",
-        help="act with one policy call per group even where the groups share a network "
-        "(the code before JointActing; for before/after figures)",
+        help="act for both groups of a shared network in one policy pass (train.joint_acting=true)",
     )
     args = parser.parse_args()
     if args.num_envs < 1:
@@ -221,7 +221,7 @@ def main() -> None:
         parser.error("--scale compares gamfq and mfq only; leave --algos out")
     torch.set_num_threads(args.threads)
     envs = {"num_envs": args.num_envs} if args.num_envs > 1 else None
-    joint = not args.per_group_acting
+    joint = args.joint_acting
     base = measure(
         args.task, args.steps, args.updates, args.batch_size, args.repeats, envs, algos, joint
     )
@@ -292,7 +292,7 @@ def print_scale(base: dict, args: argparse.Namespace) -> None:
                 "map_size": size,
                 **({"num_envs": args.num_envs} if args.num_envs > 1 else {}),
             },
-            joint_acting=not args.per_group_acting,
+            joint_acting=args.joint_acting,
         )
     print(
         "\nscale (battle; acting agent-steps/s, training agent-samples/s, episode us per agent-step)"

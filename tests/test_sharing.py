@@ -165,3 +165,18 @@ def test_joint_acting_refuses_a_policy_reading_other_groups():
     peek = TensorDictModule(torch.nn.Identity(), [("blue", "x")], [("red", "y")])
     with pytest.raises(ValueError, match="only 'red' entries"):
         JointActing({"red": SwitchablePolicy(peek), "blue": SwitchablePolicy(peek)}, "red", "blue")
+
+
+@pytest.mark.parametrize("joint", [False, True])
+def test_train_joint_acting_option_picks_the_collector_policy(tmp_path, joint):
+    from tensordict.nn import TensorDictSequential
+
+    from gamfq_trl.training.sharing import JointActing
+    from gamfq_trl.training.train import SelfPlayTraining
+
+    shared = ["train.shared_network=true", f"train.joint_acting={str(joint).lower()}"]
+    cfg = compose_config([*TINY, "algo.hidden=16", "algo.gat_hidden=16", *shared])
+    run = SelfPlayTraining(cfg, tmp_path / "run")
+    policy = run.collector.policy
+    assert isinstance(policy, JointActing if joint else TensorDictSequential)
+    assert run.run()["episode"] == 2  # the tiny run trains through either policy

@@ -47,6 +47,11 @@ class TrainConfig:
             teams' transitions (battle tasks only); ``null`` (default): on for the battle
             tasks, off for predator_prey. With an opponent pool, a batch played against a
             snapshot trains the shared network from the live side only.
+        joint_acting: with ``shared_network``, act for both groups in one policy pass
+            (:class:`~gamfq_trl.training.sharing.JointActing`: ~1.5x faster acting here, the
+            same policy in distribution but another random stream, so a seed's run differs
+            from the per-group one). Off by default: the documented results were trained
+            with one pass per group (README "Benchmarks").
         eval_weights: the weights the greedy policy plays with outside training (in-training
             evaluation, ``best.pt`` selection, later face-offs): ``online`` or ``target`` (the
             soft-updated target network, a Polyak average of the online weights); see
@@ -78,6 +83,7 @@ class TrainConfig:
     pool_every: int = 20
     pool_probability: float = 0.5
     shared_network: bool | None = None
+    joint_acting: bool = False
     n_step: int = 1
     team_reward: float = 0.0
     eval_weights: str = "target"

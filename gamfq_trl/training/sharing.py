@@ -201,11 +201,13 @@ def _group_of(key: Any) -> Any:
     return key[0] if len(key) > 1 else None
 
 
-def acting_policy(acting: dict[str, Any], agents: dict[str, GroupAgent]) -> TensorDictModuleBase:
-    """The collector's policy over the groups' switchable policies ``acting``: a
-    :class:`JointActing` when the second group plays the first's network
-    (``train.shared_network``), else the policies in sequence."""
+def acting_policy(
+    acting: dict[str, Any], agents: dict[str, GroupAgent], joint: bool = True
+) -> TensorDictModuleBase:
+    """The collector's policy over the groups' switchable policies ``acting``: with ``joint``
+    (``train.joint_acting``), a :class:`JointActing` when the second group plays the first's
+    network (``train.shared_network``); else the policies in sequence."""
     groups = list(acting)
-    if len(groups) == 2 and agents[groups[1]].shared_with == groups[0]:
+    if joint and len(groups) == 2 and agents[groups[1]].shared_with == groups[0]:
         return JointActing(acting, groups[0], groups[1])
     return TensorDictSequential(*acting.values())

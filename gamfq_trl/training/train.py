@@ -430,7 +430,7 @@ class SelfPlayTraining:
         self.buffers = make_buffers(agents, t, device)
         self.collector = Collector(
             env,
-            acting_policy(self.acting, agents),
+            acting_policy(self.acting, agents, bool(t.joint_acting)),
             frames_per_batch=int(t.steps_per_batch) * self.base_env.num_envs,
             total_frames=-1,
             env_device="cpu",
