@@ -142,8 +142,9 @@ class JointActing(TensorDictModuleBase):
     CPU is mostly per-op overhead at 25 agents, so one pass over 50 costs little more than one
     over 25 (``scripts/bench_train.py``). Otherwise it calls each group's policy in turn.
 
-    This is exact in distribution, not bit for bit: the exploration noise is drawn in another
-    order than with two calls. It needs a policy that reads and writes only its own group's
+    This is exact in distribution; bit for bit only where the policy's random draws come in
+    the same order as with two calls (MFQ's exploration; GAMFQ draws both groups' gate
+    noise before their action noise). It needs a policy that reads and writes only its own group's
     entries (and ``("next", group, ...)`` ones), which every algorithm here does.
     """
 
@@ -159,6 +160,11 @@ class JointActing(TensorDictModuleBase):
                     f"JointActing needs a policy that reads and writes only {owner!r} entries; "
                     f"it has {key!r}"
                 )
+        # the group-local entries the live policy reads, at the root and under "next"
+        self._reads = {
+            prefix: {k[len(prefix) + 1 :] for k in live.in_keys if _prefix(k) == prefix}
+            for prefix in ((), ("next",))
+        }
         self.in_keys = [k for p in acting.values() for k in p.in_keys]
         self.out_keys = [k for p in acting.values() for k in p.out_keys]
 
@@ -172,8 +178,7 @@ class JointActing(TensorDictModuleBase):
         owner, other = self.owner, self.other
         worlds = tensordict.batch_size[0]
         joint = TensorDict({}, batch_size=[2 * worlds], device=tensordict.device)
-        for prefix in ((), ("next",)):
-            reads = {k[len(prefix) + 1 :] for k in live.in_keys if _prefix(k) == prefix}
+        for prefix, reads in self._reads.items():
             if not reads:
                 continue
             mine = tensordict.get((*prefix, owner)).select(*reads, strict=False)
