@@ -630,7 +630,7 @@ def test_minimap_adds_one_channel_per_group(task, extra):
         if key[-1] != "view":
             continue
         assert mini[key].shape[-3] == plain[key].shape[-3] + extra
-        if key[0] not in ("red", "predator"):  # other groups' channel order differs by group
+        if key[0] == "prey":  # every prey starts with a predator in view: nothing to compare
             continue
         # channels: wall, then per group presence, hp (, minimap), own group first; a minimap
         # covers the whole map, so every agent sees the other team there, in view or not
@@ -638,6 +638,27 @@ def test_minimap_adds_one_channel_per_group(task, extra):
         assert (other_minimap.sum(1) > 0).all()
         other_in_view = plain[key][0, :, 3].flatten(1)  # the other team's presence
         assert (other_in_view.sum(1) == 0).any()  # some agents do not see it without
+
+
+@pytest.mark.parametrize("minimap", [False, True])
+def test_view_blocks_in_group_order_for_every_team(minimap):
+    # MAgent2 orders the other groups' channels cyclically from the observer (Battle-Gathering
+    # blue saw "blue, food, red"): with one network for both teams, blue's enemy channel held
+    # the food. Every team now sees: wall, itself, the other team, food.
+    env = make_env(task="battle_gathering", view_grid=True, minimap=minimap, seed=0)
+    td = env.reset()
+    per = 3 if minimap else 2
+    food = {tuple(p) for p in env._pos[0, env._N :].tolist()}
+    for g, other in (("red", "blue"), ("blue", "red")):
+        view, pos = td[g, "view"][0].numpy(), td[g, "position"][0].numpy()
+        agents = {tuple(p) for p in td[other, "position"][0].numpy().tolist()}
+        for block, where in ((1, agents), (2, food)):
+            marked = [
+                (pos[a, 0] + x - 6, pos[a, 1] + y - 6)
+                for a in range(len(pos))
+                for y, x in zip(*np.nonzero(view[a, 1 + per * block] > 0.5), strict=True)
+            ]
+            assert marked and all(cell in where for cell in marked), (g, block)
 
 
 def _food_env():

@@ -88,6 +88,41 @@ def fill_empty_minimaps(view: np.ndarray, pos: np.ndarray, map_size: int) -> np.
     return view
 
 
+def view_channel_order(group: int, n_engine_groups: int, channels: int) -> np.ndarray | None:
+    """The channel permutation that puts one observer group's view grid in the order
+    ``wall, own group, the other agent groups in group order, food`` (``None``: the engine's
+    order already is).
+
+    MAgent2 (0.3.4) lays out the view of engine group ``i`` as the wall channel, then one block
+    per engine group in *cyclic* order ``i, i + 1, ..., i - 1`` (measured: the blue team of
+    Battle-Gathering sees ``blue, food, red``, the red team ``red, blue, food``). With two
+    groups that is the same order for both, but with food it is not, and one network shared by
+    both teams would read the enemy where the other team's inputs hold the food.
+
+    Args:
+        group: the observer's engine group index.
+        n_engine_groups: engine groups, agent groups first, food (if any) last.
+        channels: the view's channel count, ``1 + n_engine_groups * per_group``.
+
+    Example:
+        >>> view_channel_order(1, 3, 7).tolist()  # blue of Battle-Gathering, no minimap
+        [0, 1, 2, 5, 6, 3, 4]
+        >>> view_channel_order(1, 2, 7) is None  # battle: already canonical
+        True
+    """
+    per = (channels - 1) // n_engine_groups
+    if per * n_engine_groups + 1 != channels:
+        raise ValueError(
+            f"a view of {channels} channels does not split into {n_engine_groups} groups"
+        )
+    canonical = [group] + [j for j in range(n_engine_groups) if j != group]
+    cyclic = [(group + k) % n_engine_groups for k in range(n_engine_groups)]
+    if canonical == cyclic:
+        return None
+    blocks = [cyclic.index(j) for j in canonical]
+    return np.array([0] + [1 + b * per + c for b in blocks for c in range(per)])
+
+
 class _GroupIO:
     """Preallocated engine buffers of one engine group of one world, with their ctypes
     pointers, so a step calls MAgent2's C functions directly (what ``GridWorld.get_pos``,
@@ -166,6 +201,11 @@ class MAgentBatchedEnv(EnvBase):
             for i, g in enumerate(self.group_names)
         }
         self._hp_chan = 2  # view channels: wall, own-group presence, own-group hp, others...
+        n_engine = G + (1 if self._n_food else 0)
+        self._view_order = {
+            g: view_channel_order(i, n_engine, self._view_shape[g][-1])
+            for i, g in enumerate(self.group_names)
+        }
         A_max = max(self.n_actions.values())
         self._D = 4 + A_max + len(SLOT_FEATURES) * self._K
         self._A = A_max
@@ -322,6 +362,9 @@ class MAgentBatchedEnv(EnvBase):
         loc = cols - self._off[i]
         if self.task.minimap:
             fill_empty_minimaps(view, pos, self.task.map_size)
+        order = self._view_order[g]
+        if order is not None:  # a copy in the canonical group order (view_channel_order)
+            view = view[..., order]
         # transpose copies out of the engine's reused buffer
         self._views[g][b, loc] = view.transpose(0, 3, 1, 2)
         self._views[g][b, loc[~alive]] = 0.0
