@@ -260,7 +260,8 @@ class BattleGatheringConfig(BattleConfig):
     attack_food_reward: float = 0.5
 
     def __post_init__(self) -> None:
-        _check_int("n_food", self.n_food, 0, "an int >= 0")
+        # an empty food group crashed the first reset; battle is the task without food
+        _check_int("n_food", self.n_food, 1, "an int >= 1 (for no food use task=battle)")
         super().__post_init__()
 
     @property
