@@ -83,7 +83,11 @@ def make_pettingzoo_env(
     """The PettingZoo ``ParallelEnv`` of ``task`` with option ``overrides``.
 
     ``num_envs``, ``max_neighbors``, ``neighborhood``, ``radius`` and ``view_grid`` do not
-    apply here (observations are MAgent2's own view grids).
+    apply here (observations are MAgent2's own view grids, in MAgent2's channel order: the
+    other groups follow the observer cyclically, so on Battle-Gathering blue sees ``blue,
+    food, red``; :class:`~gamfq_trl.envs.batched.MAgentBatchedEnv` puts every team in the
+    order ``itself, the other team, food``, see
+    :func:`~gamfq_trl.envs.batched.view_channel_order`).
 
     Example:
         >>> env = make_pettingzoo_env("battle", seed=0, render_mode="rgb_array")
