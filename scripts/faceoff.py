@@ -13,8 +13,10 @@ import argparse
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 import torch
+import yaml
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -32,6 +34,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=None, help="override the episode length")
     p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an env option for the face-off (repeatable), e.g. score a run trained "
+        "with env.food_kill_reward=5 on the paper's rewards: --env food_kill_reward=80",
+    )
+    p.add_argument(
         "--pp-rule",
         default="fraction",
         choices=["fraction", "survivors"],
@@ -46,6 +56,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="network weights trained runs play with (default: each run's train.eval_weights)",
     )
     return p.parse_args(argv)
+
+
+def env_overrides(pairs: list[str]) -> dict[str, Any]:
+    """``["food_kill_reward=80", ...]`` as env options (values parsed as YAML scalars).
+
+    Raises ``ValueError`` naming a pair without ``=``."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env {pair!r} is not KEY=VALUE (e.g. --env food_kill_reward=80)")
+        out[key] = yaml.safe_load(value)
+    return out
 
 
 def slug(label: str) -> str:
@@ -70,6 +93,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     opts = {"max_steps": args.max_steps} if args.max_steps else {}
+    try:
+        opts.update(env_overrides(args.env))
+        if opts:
+            from gamfq_trl.envs import make_task
+
+            make_task(check_same_task(s1, s2, task=args.task), **opts)  # unknown keys, bad values
+    except (ValueError, TypeError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     result = faceoff(
         s1,
         s2,

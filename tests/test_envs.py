@@ -278,6 +278,7 @@ def test_out_of_range_action_raises_before_stepping(value):
         (dict(task="battle", neighborhood="x"), r"neighborhood='x'"),
         (dict(task="battle", bogus=1), r"bogus"),
         (dict(task="battle_gathering", n_food=0), r"n_food=0.*>= 1.*task=battle"),
+        (dict(task="battle_gathering", food_kill_reward="80x"), r"food_kill_reward='80x'.*number"),
     ],
 )
 def test_bad_inputs(kwargs, pattern, monkeypatch):

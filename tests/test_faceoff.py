@@ -182,6 +182,22 @@ def test_faceoff_cli_fails_fast(runs: dict[str, Path], tmp_path: Path, capsys) -
     assert rc == 0 and len(list(out.glob("*.json"))) == 1 and len(list(out.glob("*.csv"))) == 1
 
 
+def test_faceoff_cli_env_overrides(runs: dict[str, Path], tmp_path: Path, capsys) -> None:
+    # a run scored on other rewards than it trained with (Battle-Gathering's food reward)
+    cli = _script("faceoff")
+    for bad in ("kill_reward", "kill_reward=abc", "bogus=1"):
+        assert cli.main([str(runs["mfq"]), "chaser", "--env", bad, "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and bad.split("=")[0] in err
+    assert not list(tmp_path.glob("*.json"))  # nothing played
+    args = [str(runs["mfq"]), "chaser", "--rounds", "2", "--no-progress", "--out", str(tmp_path)]
+    assert cli.main([*args, "--env", "kill_reward=7.5", "--env", "max_steps=10"]) == 0
+    (js,) = tmp_path.glob("*.json")
+    played = json.loads(js.read_text())
+    assert played["env_options"]["kill_reward"] == 7.5
+    assert all(r["length"] <= 10 for r in played["records"])
+
+
 def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> None:
     t = round_robin(
         [runs["gamfq"], runs["mfq"], "scripted"],

@@ -67,6 +67,10 @@ class TaskConfig:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # rewards, hp, ranges...: NaN / inf never work
             value = getattr(self, f.name)
+            if f.type in ("float", float) and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+            ):
+                raise ValueError(f"{f.name}={value!r} is not allowed; expected a number")
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"{f.name}={value!r} is not allowed; expected a finite number")
         _check_int("map_size", self.map_size, 12, "an int >= 12")
