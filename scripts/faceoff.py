@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--rounds {args.rounds} and --num-envs {args.num_envs} must be >= 1")
         s1 = load_run(args.run1, args.which, args.weights)
         s2 = load_run(args.run2, args.which, args.weights)
-        check_same_task(s1, s2, task=args.task)
+        task = check_same_task(s1, s2, task=args.task)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         if opts:
             from gamfq_trl.envs import make_task
 
-            make_task(check_same_task(s1, s2, task=args.task), **opts)  # unknown keys, bad values
+            make_task(task, **opts)  # unknown keys, bad values: before any round is played
     except (ValueError, TypeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
