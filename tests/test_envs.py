@@ -12,6 +12,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 from gamfq_trl.envs import (
     TASKS,
     BattleConfig,
+    BattleGatheringConfig,
     group_names,
     make_env,
     make_pettingzoo_env,
@@ -353,6 +354,48 @@ def test_food_layout_is_fixed():
         env.reset()
         cells.add(tuple(map(tuple, env.state_arrays()["position"][0, env._N :].tolist())))
     assert len(cells) == 1
+
+
+@dataclass
+class _Feast(BattleGatheringConfig):
+    """One red agent with a food cell east of it; blue far away."""
+
+    def placement(self, rng):
+        return [[[5, 5, 0]], [[12, 12, 0]], [[6, 5, 0]]]
+
+
+def _feast_reward(**food) -> tuple[float, int]:
+    """Red's total reward for chewing through its food cell, and the attacks it took."""
+    env = make_env(_Feast(map_size=16, n_red=1, n_blue=1, n_food=1, seed=0, **food))
+    td = env.reset()
+    total = 0.0
+    for attacks in range(1, 40):
+        td["red", "action"] = torch.full((1, 1), ATTACK_EAST)
+        td["blue", "action"] = torch.full((1, 1), STAY)
+        td = env.step(td)
+        total += float(td["next", "red", "reward"].sum())
+        if not env.state_arrays()["alive"][0, env._N :].any():
+            return total, attacks
+        td = _mdp(env, td)
+    raise AssertionError("the food cell never died")
+
+
+def test_battle_gathering_training_default_pays_a_food_cell_like_a_kill():
+    """The Hydra default (food kill 5 = kill reward, no per-attack food reward) reaches the
+    engine; the paper's values (80, +0.5 per attack) stay an override away."""
+    from conftest import compose_config
+
+    env_cfg = compose_config(["env=battle_gathering"]).env
+    default = {k: env_cfg[k] for k in ("food_kill_reward", "attack_food_reward")}
+    assert default == {"food_kill_reward": 5.0, "attack_food_reward": 0.0}
+    assert env_cfg.kill_reward == default["food_kill_reward"]
+    none, n = _feast_reward(food_kill_reward=0.0, attack_food_reward=0.0)
+    assert n == 13  # 25 hp at 2 damage per hit
+    got, _ = _feast_reward(**default)
+    paper, _ = _feast_reward(food_kill_reward=80.0, attack_food_reward=0.5)
+    assert got - none == pytest.approx(5.0, abs=1e-4)
+    # MAgent2 pays the attack-food reward on every blow but the one that kills
+    assert paper - none == pytest.approx(80.0 + 0.5 * (n - 1), abs=1e-4)
 
 
 # ---------------------------------------------------------------- per-group radius

@@ -12,12 +12,12 @@ minimap: true           # MAgent2 minimap channels (whole-map density of each gr
 n_red: 25               # red agents
 n_blue: 25              # blue agents
 agent_size: 1           # body side; the paper text says 2x2, the reference code (default) 1x1
-kill_reward: 5.0        # reward for killing an enemy
+kill_reward: 5.0        # reward for killing an enemy. Training default (MAgent2 battle's value, docs/learning.md); the paper pays 200
 step_reward: -0.005     # reward every step
 dead_penalty: -0.1      # reward on dying
 attack_penalty: -0.1    # reward for any attack (attacking empty cells)
 attack_opponent_reward: 0.2  # extra reward for attacking an enemy
 n_food: 223             # food cells (a plus sign short of the borders + scattered 2x2 squares)
 food_hp: 25.0           # hit points of one food cell
-food_kill_reward: 80.0  # reward for destroying a food cell
-attack_food_reward: 0.5 # reward for attacking food
+food_kill_reward: 5.0   # reward for destroying a food cell. Training default: level with a kill (docs/learning.md "Battle-Gathering after the view-order fix"); the paper pays 80
+attack_food_reward: 0.0 # reward for attacking food. Training default; the paper pays 0.5
