@@ -39,7 +39,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=[],
         metavar="KEY=VALUE",
         help="override an env option for the face-off (repeatable), e.g. score a run trained "
-        "with env.food_kill_reward=5 on the paper's rewards: --env food_kill_reward=80",
+        "with env.food_kill_reward=5 on the paper's rewards: --env food_kill_reward=80. "
+        "Reward options also change an input: agents observe their last reward over the "
+        "task's largest reward",
     )
     p.add_argument(
         "--pp-rule",
@@ -69,6 +71,18 @@ def env_overrides(pairs: list[str]) -> dict[str, Any]:
             raise ValueError(f"--env {pair!r} is not KEY=VALUE (e.g. --env food_kill_reward=80)")
         out[key] = yaml.safe_load(value)
     return out
+
+
+def reward_note(options: dict[str, Any]) -> str | None:
+    """A one-line note when ``options`` change rewards, which trained agents also observe
+    (their last reward over the task's largest one is an input feature), else ``None``."""
+    keys = sorted(k for k in options if k.endswith(("_reward", "_penalty")))
+    if not keys:
+        return None
+    return (
+        f"note: --env {', '.join(keys)} also change(s) what trained agents observe (their "
+        "last reward, scaled by the task's largest reward), not only the scores"
+    )
 
 
 def slug(label: str) -> str:
@@ -102,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    note = reward_note(opts)
+    if note:
+        print(note, file=sys.stderr)
     result = faceoff(
         s1,
         s2,

@@ -191,11 +191,15 @@ def test_faceoff_cli_env_overrides(runs: dict[str, Path], tmp_path: Path, capsys
         assert err.count("\n") == 0 and bad.split("=")[0] in err
     assert not list(tmp_path.glob("*.json"))  # nothing played
     args = [str(runs["mfq"]), "chaser", "--rounds", "2", "--no-progress", "--out", str(tmp_path)]
+    capsys.readouterr()
     assert cli.main([*args, "--env", "kill_reward=7.5", "--env", "max_steps=10"]) == 0
+    err = capsys.readouterr().err.strip()  # a reward is also an input: say so, in one line
+    assert err.startswith("note: --env kill_reward also") and "\n" not in err
     (js,) = tmp_path.glob("*.json")
     played = json.loads(js.read_text())
     assert played["env_options"]["kill_reward"] == 7.5
     assert all(r["length"] <= 10 for r in played["records"])
+    assert _script("faceoff").reward_note({"max_steps": 10}) is None
 
 
 def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> None:
