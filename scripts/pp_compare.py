@@ -7,7 +7,12 @@ predators catch (``steps_our_predators`` vs ``steps_fixed_predators``) and how l
 prey hold out against the fixed predators (``steps_our_prey_hold_out`` vs
 ``steps_fixed_predators``, the fixed prey's time against the same predators).
 
-    python scripts/pp_compare.py RUN [--opponent scripted] [--rounds 100]
+    python scripts/pp_compare.py RUN [--opponent scripted] [--rounds 100] [--horizon T]
+
+``--horizon T`` ends every round after T steps (``max_steps=T``; the observation does not
+depend on it): the fractions then compare what each team catches, or keeps alive, within T
+steps, which still separates the teams when the fixed predators catch every prey of a full
+round (on our predator-prey they do so in ~14 steps).
 
 Face-off win rates say little on this task (prey cannot attack, so predators never die and
 the side-swapped rate caps at 0.5; README "Evaluation"). Prints means with 95% intervals
@@ -33,7 +38,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--opponent", default="scripted", help="chaser | scripted | random")
     p.add_argument("--rounds", type=int, default=100, help="rounds per face-off (both halves)")
     p.add_argument("--seed", type=int, default=0)
-    return p.parse_args(argv)
+    p.add_argument(
+        "--horizon",
+        type=int,
+        default=None,
+        help="end each round after this many steps (default: the run's max_steps)",
+    )
+    args = p.parse_args(argv)
+    if args.rounds < 2 or (args.horizon is not None and args.horizon < 1):
+        p.error(f"--rounds {args.rounds} must be >= 2 and --horizon {args.horizon} >= 1")
+    return args
 
 
 def mean_ci(values: list[float]) -> dict[str, float]:
@@ -82,7 +96,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     n_prey = int(run.env_options.get("n_prey", 20))
-    ours = faceoff(run, args.opponent, rounds=args.rounds, seed=args.seed, progress=False)
+    horizon = {} if args.horizon is None else {"max_steps": args.horizon}
+    ours = faceoff(
+        run,
+        args.opponent,
+        rounds=args.rounds,
+        seed=args.seed,
+        progress=False,
+        task_options=horizon,
+    )
+    fixed_options = {k: v for k, v in run.env_options.items() if k != "view_grid"}
     fixed = faceoff(
         args.opponent,
         args.opponent,
@@ -90,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         seed=args.seed,
         progress=False,
         task="predator_prey",
-        task_options={k: v for k, v in run.env_options.items() if k != "view_grid"},
+        task_options={**fixed_options, **horizon},
     )
     # ours as predators: prey are side 2; ours as prey: side 1
     caught_ours = [1 - f for f in prey_fractions(ours.records, "side2", n_prey)]
@@ -103,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         "run": str(args.run),
         "which": args.which,
         "opponent": args.opponent,
+        "horizon": ours.env_options.get("max_steps"),
         "caught_by_our_predators": mean_ci(caught_ours),
         "caught_by_fixed_predators": mean_ci(caught_fixed),
         "kept_by_our_prey": mean_ci(kept_ours),
@@ -116,10 +140,11 @@ def main(argv: list[str] | None = None) -> int:
         # (the same fixed-vs-fixed rounds as above, seen from the prey's side)
         "steps_our_prey_hold_out": mean_ci(predator_lengths(ours.records, "side2")),
     }
-    for key in list(out)[3:]:
+    for key in list(out)[4:]:
         v = out[key]
         print(f"{key:28s} {v['mean']:.3f} (95% {v['low']:.3f}-{v['high']:.3f}, n={v['n']})")
-    path = Path(args.run) / f"pp_compare_{args.opponent}.json"
+    suffix = "" if args.horizon is None else f"_h{args.horizon}"
+    path = Path(args.run) / f"pp_compare_{args.opponent}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")
     return 0

@@ -35,3 +35,29 @@ def test_a_missing_run_is_a_one_line_error(tmp_path, capsys):
     assert pp.main([str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "\n" not in err
+
+
+def test_bad_rounds_or_horizon_is_a_one_line_usage_error(tmp_path, capsys):
+    import pytest
+
+    for bad in (["--horizon", "0"], ["--rounds", "1"]):
+        with pytest.raises(SystemExit) as exit_info:
+            pp.main([str(tmp_path), *bad])
+        assert exit_info.value.code == 2
+        assert "--horizon" in capsys.readouterr().err
+
+
+def test_horizon_ends_every_round_within_it_for_both_predator_teams(tmp_path, capsys):
+    import json
+
+    from test_faceoff import _train
+
+    run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
+    assert pp.main([str(run), "--rounds", "4", "--horizon", "3"]) == 0
+    out = json.loads((run / "pp_compare_scripted_h3.json").read_text())
+    assert out["horizon"] == 3
+    for key in ("steps_our_predators", "steps_fixed_predators", "steps_our_prey_hold_out"):
+        assert 1 <= out[key]["mean"] <= 3, (key, out[key])
+    # the fixed predators' figures pool both halves of the fixed-vs-fixed face-off
+    assert out["caught_by_fixed_predators"]["n"] == 4
+    assert "steps_our_predators" in capsys.readouterr().out
