@@ -21,6 +21,7 @@ from .actions import (
 )
 from .attacks import AttackCounts, AttackSpec, attack_counts, attack_rates, attack_specs
 from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
+from .formation import spread_trace, team_spread
 from .opponents import (
     OPPONENTS,
     TASK_GROUPS,
@@ -62,6 +63,8 @@ __all__ = [
     "load_faceoff_json",
     "load_run",
     "round_robin",
+    "spread_trace",
+    "team_spread",
     "ELO_SCALE",
     "OPPONENTS",
     "PREDATOR_ATTACKS",
