@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
+import pytest
 from conftest import load_script
+from test_faceoff import _train
 
 pp = load_script("pp_compare")
 
@@ -38,8 +42,6 @@ def test_a_missing_run_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_bad_rounds_or_horizon_is_a_one_line_usage_error(tmp_path, capsys):
-    import pytest
-
     for bad in (["--horizon", "0"], ["--rounds", "1"]):
         with pytest.raises(SystemExit) as exit_info:
             pp.main([str(tmp_path), *bad])
@@ -48,10 +50,6 @@ def test_bad_rounds_or_horizon_is_a_one_line_usage_error(tmp_path, capsys):
 
 
 def test_horizon_ends_every_round_within_it_for_both_predator_teams(tmp_path, capsys):
-    import json
-
-    from test_faceoff import _train
-
     run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
     assert pp.main([str(run), "--rounds", "4", "--horizon", "3"]) == 0
     out = json.loads((run / "pp_compare_scripted_h3.json").read_text())

@@ -368,13 +368,8 @@ def faceoff(
         for half, side_a, side_b, n in halves:
             if n == 0:
                 continue
-            apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
-            pol_a, prim_a = side_a.group_policy(base, ga, gen)
-            pol_b, prim_b = side_b.group_policy(base, gb, gen)
-            env = _transformed(base, prim_a + prim_b)
+            env, policy, hooks = pair_policy(base, side_a, side_b, gen)
             base.set_seed(int(seed))
-            hooks = [p.reset_state for p in (pol_a, pol_b) if hasattr(p, "reset_state")]
-            policy = TensorDictSequential(pol_a, pol_b)
             for rec in play_rounds(env, policy, n, task, rule, bar, hooks):
                 res = rec["outcome"]
                 s1_is_a = half == 1
@@ -404,6 +399,21 @@ def faceoff(
         env_options={k: v for k, v in opts.items()},
         records=records,
     )
+
+
+def pair_policy(
+    base: Any, side_a: LoadedRun, side_b: LoadedRun, generator: torch.Generator
+) -> tuple[Any, Any, list[Any]]:
+    """``side_a`` as group A and ``side_b`` as group B of ``base``: the env with both sides'
+    primers, one policy acting for both, and the ``reset_state`` hooks of stateful sides
+    (scripted opponents). Applies each side's own radius to its group first."""
+    ga, gb = base.group_names[:2]
+    apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
+    pol_a, prim_a = side_a.group_policy(base, ga, generator)
+    pol_b, prim_b = side_b.group_policy(base, gb, generator)
+    env = _transformed(base, prim_a + prim_b)
+    hooks = [p.reset_state for p in (pol_a, pol_b) if hasattr(p, "reset_state")]
+    return env, TensorDictSequential(pol_a, pol_b), hooks
 
 
 def _transformed(base: Any, primers: list[Any]) -> Any:

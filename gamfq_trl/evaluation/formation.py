@@ -18,10 +18,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from tensordict.nn import TensorDictSequential, set_interaction_type
+from tensordict.nn import set_interaction_type
 from torchrl.envs.utils import step_mdp
 
-from .faceoff import _side_radius, _transformed, apply_group_radius, eval_env_options
+from .faceoff import eval_env_options, pair_policy
 from .runs import LoadedRun, check_same_task
 
 __all__ = ["spread_trace", "team_spread"]
@@ -67,15 +67,9 @@ def spread_trace(
     opts["max_steps"] = max(int(opts.get("max_steps", 0) or 0), steps[-1] + 1)
     base = make_env(task, **opts)
     ga, gb = base.group_names[:2]
-    apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
-    gen = torch.Generator().manual_seed(int(seed))
-    pol_a, prim_a = side_a.group_policy(base, ga, gen)
-    pol_b, prim_b = side_b.group_policy(base, gb, gen)
-    for p in (pol_a, pol_b):
-        if hasattr(p, "reset_state"):
-            p.reset_state()
-    env = _transformed(base, prim_a + prim_b)
-    policy = TensorDictSequential(pol_a, pol_b)
+    env, policy, hooks = pair_policy(base, side_a, side_b, torch.Generator().manual_seed(seed))
+    for hook in hooks:
+        hook()
     out: dict[str, Any] = {"task": task, "steps": steps, "worlds": int(worlds)}
     out.update({g: {"spread": [], "alive": []} for g in (ga, gb)})
     with set_interaction_type("deterministic"), torch.no_grad():
