@@ -24,6 +24,12 @@ class TrainConfig:
         checkpoint_every: episodes between checkpoints (0: only at the end).
         resume: a run directory to continue (its checkpoints/last.pt, or last.prev.pt when
             last.pt is missing or unreadable); rows logged after the checkpoint are dropped.
+        init_from: a run directory (its ``checkpoints/final.pt``, else ``last.pt``) or a
+            ``.pt`` checkpoint whose networks this run starts from, with a fresh optimizer
+            and schedule (same algorithm and network options; a battle run can start a
+            Battle-Gathering one: the food's view channels get zero weights). Ignored by a
+            resumed run, whose own weights continue. See
+            :mod:`gamfq_trl.training.warm_start`.
         checkpoint_buffer: store the replay buffers in last.pt (needed for an exact resume;
             without them a resumed run refills its buffers from empty).
         threads: torch CPU threads (0 keeps torch's default). One is fastest for these small
@@ -73,6 +79,7 @@ class TrainConfig:
     exploration_episodes: int = 30
     checkpoint_every: int = 50
     resume: str | None = None
+    init_from: str | None = None
     checkpoint_buffer: bool = True
     threads: int = 1
     eval_every: int = 50

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import random
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,7 @@ from gamfq_trl.training.sharing import (
     swap_groups,
 )
 from gamfq_trl.training.team_reward import mix_team_reward
+from gamfq_trl.training.warm_start import init_from_checkpoint, resolve_init_checkpoint
 from gamfq_trl.training.weights import EVAL_WEIGHTS, average_snapshots, snapshot_files
 
 
@@ -112,6 +114,8 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if not 0.0 <= float(t.pool_probability) <= 1.0:
         raise ValueError(f"train.pool_probability={t.pool_probability} must be in [0, 1]")
+    if t.init_from and not t.resume:
+        resolve_init_checkpoint(t.init_from)  # a missing file fails before anything is built
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
     make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
@@ -421,6 +425,15 @@ class SelfPlayTraining:
 
         self.counters: dict[str, Any] = {"episodes": 0, "env_steps": 0, "updates": 0}
         self.counters.update(best_score=-math.inf, best_episode=0)
+        self.warm_start: dict[str, Any] | None = None
+        if resume_state is None and t.init_from:
+            self.warm_start = init_from_checkpoint(t.init_from, agents, cfg.algo.name)
+            widened = ", ".join(self.warm_start["widened"]) or "none"
+            print(
+                f"warm start: networks of {self.warm_start['checkpoint']} "
+                f"(task {self.warm_start['task']}); zero columns added to: {widened}",
+                file=sys.stderr,
+            )
         if resume_state is not None:
             load_agents(resume_state, agents)
             self.counters.update(resume_state["counters"])
