@@ -425,13 +425,11 @@ class SelfPlayTraining:
 
         self.counters: dict[str, Any] = {"episodes": 0, "env_steps": 0, "updates": 0}
         self.counters.update(best_score=-math.inf, best_episode=0)
-        self.warm_start: dict[str, Any] | None = None
         if resume_state is None and t.init_from:
-            self.warm_start = init_from_checkpoint(t.init_from, agents, cfg.algo.name)
-            widened = ", ".join(self.warm_start["widened"]) or "none"
+            start = init_from_checkpoint(t.init_from, agents, cfg.algo.name)
             print(
-                f"warm start: networks of {self.warm_start['checkpoint']} "
-                f"(task {self.warm_start['task']}); zero columns added to: {widened}",
+                f"warm start: networks of {start['checkpoint']} (task {start['task']}); "
+                f"zero columns added to: {', '.join(start['widened']) or 'none'}",
                 file=sys.stderr,
             )
         if resume_state is not None:

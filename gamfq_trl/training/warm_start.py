@@ -22,7 +22,12 @@ from typing import Any
 import torch
 
 from gamfq_trl.algorithms import GroupAgent
-from gamfq_trl.training.checkpoint import CHECKPOINT_DIR, read_checkpoint
+from gamfq_trl.training.checkpoint import (
+    CHECKPOINT_DIR,
+    load_agents,
+    named_keys,
+    read_checkpoint,
+)
 
 __all__ = ["init_from_checkpoint", "resolve_init_checkpoint", "widen"]
 
@@ -95,21 +100,20 @@ def init_from_checkpoint(
             "(a warm start needs the same groups: battle <-> battle_gathering)"
         )
     widened: set[str] = set()
+    groups = {}
     for g, agent in agents.items():
         expected = agent.loss.state_dict()
-        saved = state["groups"][g]["loss"]
+        saved = named_keys(state["groups"][g]["loss"], expected.keys())
         if set(saved) != set(expected):
             extra = sorted(set(saved) ^ set(expected))[:3]
             raise ValueError(
                 f"train.init_from={path}: its networks differ from this run's in {extra}; "
                 "use the same algo options"
             )
-        fitted = {}
-        for key, value in saved.items():
-            fitted[key] = widen(value, expected[key].shape, key)
-            if fitted[key] is not value:
-                widened.add(key)
-        agent.loss.load_state_dict(fitted)
+        fitted = {key: widen(value, expected[key].shape, key) for key, value in saved.items()}
+        widened.update(key for key in saved if fitted[key] is not saved[key])
+        groups[g] = {"loss": fitted, "optimizer": None}
+    load_agents({"groups": groups}, agents, optimizers=False)
     return {
         "checkpoint": str(file),
         "task": config.get("env", {}).get("task"),
