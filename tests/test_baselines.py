@@ -309,3 +309,17 @@ def test_mfac_shared_trunk_washes_out_the_critics_hit_miss_gap():
     shared = max(gaps["full loss, shared trunk"], 1e-4)
     assert gaps["critic loss alone"] > 5 * shared
     assert gaps["full loss, actor detached"] > 5 * shared
+
+
+@pytest.mark.parametrize("name", ["mfq", "mfac"])
+def test_reward_scale_defaults_per_group_on_predator_prey(name):
+    # one divisor for both groups (the prey kill, 100) left the prey's rewards (-1 per hit,
+    # -0.5 on death) at 1/100 of the predators': each group now gets its own largest reward
+    env = make_env(task="predator_prey", seed=0, map_size=16, n_predator=4, n_prey=2)
+    losses = {g: build_agent(name, env, g, {}).loss for g in ("predator", "prey")}
+    assert losses["predator"].reward_scale == pytest.approx(1 / 100)
+    assert losses["prey"].reward_scale == pytest.approx(1.0)
+    fixed = {g: build_agent(name, env, g, {"reward_scale": 0.5}).loss for g in ("predator", "prey")}
+    assert {g: loss.reward_scale for g, loss in fixed.items()} == {"predator": 0.5, "prey": 0.5}
+    battle = make_env(task="battle", seed=0, map_size=16, n_red=4, n_blue=4, kill_reward=5.0)
+    assert build_agent(name, battle, "red", {}).loss.reward_scale == pytest.approx(0.2)

@@ -45,8 +45,9 @@ class QAlgorithmConfig:
         epsilon_start, epsilon_end: epsilon-uniform mixing schedule.
         grad_clip: max gradient norm.
         reward_scale: rewards are multiplied by this in the TD target; ``None`` (default):
-            one over the task's largest event reward (the kill reward on battle, food on
-            battle_gathering, a prey kill on predator_prey), so the largest reward is 1 (NOTES
+            one over the largest event reward the group can receive (the kill reward on
+            battle, food on battle_gathering; on predator_prey a prey kill for the predators,
+            being hit for the prey), so the largest reward is 1 (NOTES
             §7 found scaled rewards with a Huber loss the most robust). See
             :func:`resolve_reward_scale`.
     """
@@ -117,13 +118,18 @@ class QAlgorithmConfig:
         )
 
 
-def resolve_reward_scale(env: Any, cfg: QAlgorithmConfig) -> float:
+def resolve_reward_scale(env: Any, cfg: QAlgorithmConfig, group: str | None = None) -> float:
     """``cfg.reward_scale``, or for ``None`` one over the largest event reward of ``env``'s
-    task (``env.task.reward_scale``; 1.0 for an env without a task definition)."""
+    task that ``group`` can receive (``env.task.group_reward_scale(group)``; the task's
+    :attr:`reward_scale` without a group; 1.0 for an env without a task definition)."""
     if cfg.reward_scale is not None:
         return float(cfg.reward_scale)
     task = getattr(env, "task", None)
-    return 1.0 / float(task.reward_scale) if task is not None else 1.0
+    if task is None:
+        return 1.0
+    if group is not None and hasattr(task, "group_reward_scale"):
+        return 1.0 / float(task.group_reward_scale(group))
+    return 1.0 / float(task.reward_scale)
 
 
 def _check(ok: bool, name: str, value: Any, allowed: str) -> None:

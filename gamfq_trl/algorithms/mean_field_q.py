@@ -56,7 +56,7 @@ def build_q_agent(
         loss_function=cfg.loss_function,
         target=cfg.target,
         selector=selector,
-        reward_scale=resolve_reward_scale(env, cfg),
+        reward_scale=resolve_reward_scale(env, cfg, group),
         group=group,
         # the online pass on s' takes the target's draw of a~' (MeanFieldDQNLoss): the same
         # loss, cheaper, where the mean action is a parameter-free function of the

@@ -100,7 +100,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
         value_coef=cfg.value_coef,
         entropy_coef=cfg.entropy_coef,
         entropy_coef_end=cfg.entropy_coef_end,
-        reward_scale=resolve_reward_scale(env, cfg),
+        reward_scale=resolve_reward_scale(env, cfg, group),
         loss_function=cfg.loss_function,
         group=group,
     )

@@ -111,6 +111,12 @@ class TaskConfig:
         """Divisor of the 'last reward' observation feature (the largest kill reward)."""
         raise NotImplementedError
 
+    def group_reward_scale(self, group: str) -> float:
+        """The largest event reward ``group``'s agents can receive (>= 1): the loss's
+        default reward divisor for that group. Every group shares :attr:`reward_scale`
+        unless a task's groups are paid on different scales (predator-prey)."""
+        return self.reward_scale
+
     def build_config(self, seed: int | None = None) -> gw.Config:
         """The MAgent2 ``gridworld.Config``; groups are added in ``groups`` order, food last."""
         raise NotImplementedError
@@ -401,6 +407,18 @@ class PredatorPreyConfig(TaskConfig):
     def reward_scale(self) -> float:
         """Divisor of the last-reward feature."""
         return max(abs(self.prey_kill_reward), abs(self.predator_kill_reward), 1.0)
+
+    def group_reward_scale(self, group: str) -> float:
+        """Predators: a prey kill (100); prey: being hit or dying (1). One divisor for both
+        (the kill) would leave the prey's rewards at 1/100 of the predators'."""
+        if group == "prey":
+            return max(abs(self.attacked_prey_penalty), abs(self.prey_dead_penalty), 1.0)
+        return max(
+            abs(self.prey_kill_reward),
+            abs(self.attack_prey_reward),
+            abs(self.predator_attack_penalty),
+            1.0,
+        )
 
     def build_config(self, seed: int | None = None) -> gw.Config:
         """MAgent2 config: predator and prey types, predator-hits-prey shaping."""
