@@ -85,13 +85,11 @@ def build(
     cfg = training_config([*algo_overrides(algo), f"env={task}"])
     opts = OmegaConf.to_container(cfg.algo, resolve=True)
     opts.pop("name")
-    base = make_env(
-        task,
-        seed=0,
-        max_steps=10_000,
-        view_grid=bool(cfg.env.view_grid),
-        **(env_overrides or {}),
-    )
+    # the env training builds (its minimap channels, rewards, radius), with long episodes
+    env_opts = OmegaConf.to_container(cfg.env, resolve=True)
+    env_opts.pop("task")
+    env_opts.update(seed=0, max_steps=10_000, **(env_overrides or {}))
+    base = make_env(task, **env_opts)
     agents = {g: build_agent(cfg.algo.name, base, g, opts) for g in base.group_names}
     if use_shared_network(cfg):
         agents = share_network(agents, base)

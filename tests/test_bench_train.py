@@ -57,3 +57,13 @@ def test_algos_side_by_side_with_options(bench, monkeypatch, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[1].split() == ["pomfq", old]
     assert out[-1].startswith("update ms (all groups)") and len(out[-1].split()) == 6
+
+
+def test_bench_builds_the_env_training_builds(bench):
+    # the benchmark once built make_env's defaults: no minimap channels, so it timed a
+    # 5-channel view encoder where training runs 7 channels
+    p = bench.build("mfq", "battle")
+    cfg = bench.training_config(["algo=mfq", "env=battle"])
+    assert cfg.env.minimap
+    assert p["env"].base_env.task.minimap
+    assert p["data"]["red", "view"].shape[-3] == 7
