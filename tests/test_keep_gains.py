@@ -71,6 +71,28 @@ def test_switchable_policy_uses_the_snapshot_weights():
     torch.testing.assert_close(live_out - snap_out, torch.full((1, 2), 3.0))
 
 
+def test_snapshot_explores_as_the_live_policy_does_now():
+    # the snapshot copy once kept the exploration schedule's start (epsilon 1.0), so every
+    # pool opponent played uniformly at random; it must follow the live selector's schedule
+    from gamfq_trl.modules.exploration import BoltzmannActionSelector
+
+    selector = BoltzmannActionSelector(
+        group="red", temperature_start=0.0, temperature_end=0.0, epsilon_start=1.0, epsilon_end=0.0
+    )
+    switch = SwitchablePolicy(selector)
+    q = torch.tensor([[[0.0, 3.0, 1.0], [2.0, 0.0, 1.0]]])
+    td = TensorDict({"red": {"action_value": q, "mask": torch.ones(1, 2, dtype=torch.bool)}}, [1])
+    switch.use_snapshot = True
+    uniform = switch(td.clone())["red", "action_entropy"]
+    torch.testing.assert_close(
+        uniform, torch.full_like(uniform, float(torch.log(torch.tensor(3.0))))
+    )
+    selector.set_progress(1.0)  # the live policy is now greedy
+    greedy = switch(td.clone())
+    assert (greedy["red", "action_entropy"] == 0).all()
+    assert greedy["red", "action"].tolist() == [[1, 0]]
+
+
 @pytest.mark.parametrize(
     ("override", "pattern"),
     [

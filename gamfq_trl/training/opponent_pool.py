@@ -21,6 +21,10 @@ class SwitchablePolicy(TensorDictModuleBase):
     The collector holds this module, so switching needs no collector rebuild. The snapshot
     copy shares the live policy's keys (and carried-state keys: an episode that straddles a
     switch hands the LSTM state from one to the other, a small inconsistency we accept).
+    A snapshot explores as the live policy does now: the exploration schedule (the
+    selector's temperature and epsilon, plain attributes that no ``state_dict`` carries) is
+    copied from the live modules before each snapshot step. Without that the copy kept the
+    schedule's start (epsilon 1.0) and every snapshot played uniformly at random.
     """
 
     def __init__(self, live: TensorDictModuleBase) -> None:
@@ -32,9 +36,20 @@ class SwitchablePolicy(TensorDictModuleBase):
         self.in_keys = list(live.in_keys)
         self.out_keys = list(live.out_keys)
         self.use_snapshot = False
+        # (live, frozen) pairs of the modules whose exploration is annealed by set_progress
+        self._scheduled = [
+            (a, b)
+            for a, b in zip(live.modules(), self.frozen.modules(), strict=True)
+            if hasattr(a, "set_progress") and hasattr(a, "epsilon")
+        ]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return (self.frozen if self.use_snapshot else self.live)(tensordict)
+        if not self.use_snapshot:
+            return self.live(tensordict)
+        for live_mod, frozen_mod in self._scheduled:
+            frozen_mod.temperature = live_mod.temperature
+            frozen_mod.epsilon = live_mod.epsilon
+        return self.frozen(tensordict)
 
 
 class OpponentPool:
