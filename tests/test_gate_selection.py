@@ -71,9 +71,8 @@ def test_gate_option_is_validated() -> None:
     assert "\n" not in str(err.value)
 
 
-def test_default_gate_loss_terms_train_the_attention() -> None:
-    """The default gate's terms come out of the loss as ``loss_*`` entries (the training loop
-    sums them), the sample carries no gradient, and the terms reach the gate's MLP."""
+def _gate_loss_and_batch(**cfg_overrides):
+    """A small GAMFQ network on the probe's batch, with the loss of ``GAMFQConfig(**...)``."""
     from tensordict.nn import TensorDictSequential
 
     from gamfq_trl.algorithms.gamfq import gate_loss_options, gate_modules
@@ -83,22 +82,50 @@ def test_default_gate_loss_terms_train_the_attention() -> None:
 
     torch.manual_seed(0)
     td, _ = gate_task_batch(torch.Generator().manual_seed(0), worlds=4)
-    cfg = GAMFQConfig(hidden=16, gat_hidden=16, gat_heads=2, recurrent=True)  # state: "hidden"
-    modules = gate_modules(GROUP, cfg)
+    # recurrent=True: the trunk state is "hidden"
+    cfg = GAMFQConfig(hidden=16, gat_hidden=16, gat_heads=2, recurrent=True, **cfg_overrides)
     net = TensorDictSequential(
         {
             "encoder": ObservationEncoder(4, 16, group=GROUP, out_keys=[(GROUP, "hidden")]),
-            **modules,
+            **gate_modules(GROUP, cfg),
             "q_head": QHead(16, 3, 16, group=GROUP),
         }
     )
-    loss = MeanFieldDQNLoss(net, gamma=0.0, group=GROUP, **gate_loss_options(cfg))
+    return MeanFieldDQNLoss(net, gamma=0.0, group=GROUP, **gate_loss_options(cfg)), td
+
+
+def _gate_grads(loss) -> list:
+    return [p.grad for p in loss.q_network_params["module", "hard_attention"].values(True, True)]
+
+
+def test_default_gate_loss_terms_train_the_attention() -> None:
+    """The default gate's terms come out of the loss as ``loss_*`` entries (the training loop
+    sums them), the sample carries no gradient, and the terms reach the gate's MLP."""
+    loss, td = _gate_loss_and_batch()
     out = loss(td)
     assert {"loss_gate_prior", "loss_gate_score"} <= set(out.keys())
     out["loss"].backward(
         retain_graph=True
     )  # the TD loss alone: no gradient to the gate through the sample
-    params = loss.q_network_params["module", "hard_attention"]
-    assert all(p.grad is None or (p.grad == 0).all() for p in params.values(True, True))
+    assert all(g is None or (g == 0).all() for g in _gate_grads(loss))
     (out["loss_gate_prior"] + out["loss_gate_score"]).backward()
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in params.values(True, True))
+    assert all(g is not None and g.abs().sum() > 0 for g in _gate_grads(loss))
+
+
+def test_gate_warmup_holds_the_gate_terms_back_until_its_fraction() -> None:
+    """``algo.gate_warmup``: before ``set_progress`` reaches it the gate terms are logged but
+    give the attention no gradient; from then on they train it."""
+    loss, td = _gate_loss_and_batch(gate_warmup=1.0)
+    for fraction, trained in ((0.0, False), (0.99, False), (1.0, True)):
+        loss.zero_grad(set_to_none=True)
+        loss.set_progress(fraction)
+        out = loss(td)
+        assert float(out["loss_gate_prior"]) > 0  # still computed and logged
+        sum(v for k, v in out.items() if k.startswith("loss")).backward()
+        grads = _gate_grads(loss)
+        if trained:
+            assert all(g is not None and g.abs().sum() > 0 for g in grads), fraction
+        else:
+            assert all(g is None or (g == 0).all() for g in grads), fraction
+    with pytest.raises(ValueError, match="algo.gate_warmup=-1"):
+        GAMFQConfig(gate_warmup=-1)

@@ -74,6 +74,9 @@ class GAMFQConfig(QAlgorithmConfig):
         gate_budget: the budget's keep probability ``p``.
         gate_budget_coef: weight of the budget's KL term.
         gate_score_coef: weight of the score-function term.
+        gate_warmup: the gate's own loss terms carry no gradient until this fraction of
+            ``train.exploration_episodes`` has passed (0: from the first update; 1: once
+            exploration has decayed). See ``MeanFieldDQNLoss``.
         share_next_mean_action: the loss's online pass on ``s'`` (which only ranks the next
             actions for the Boltzmann / double target) takes the target pass's draw of the
             gated mean action and skips the attention there (~8% of the update); ``False``
@@ -89,6 +92,7 @@ class GAMFQConfig(QAlgorithmConfig):
     gate_budget: float = 0.1
     gate_budget_coef: float = 0.1
     gate_score_coef: float = 1.0
+    gate_warmup: float = 0.0
     share_next_mean_action: bool = False
 
     def __post_init__(self) -> None:
@@ -98,6 +102,8 @@ class GAMFQConfig(QAlgorithmConfig):
             raise ValueError(f"unknown algo.gate {self.gate!r}; allowed: {', '.join(GATES)}")
         if not 0.0 < self.gate_budget < 1.0:
             raise ValueError(f"algo.gate_budget={self.gate_budget} must be in (0, 1)")
+        if not self.gate_warmup >= 0.0:
+            raise ValueError(f"algo.gate_warmup={self.gate_warmup} must be >= 0")
         if self.gumbel_tau <= 0 or self.gat_hidden <= 0 or self.gat_heads <= 0:
             raise ValueError(
                 f"algo.gumbel_tau={self.gumbel_tau}, algo.gat_hidden={self.gat_hidden} and "
@@ -151,6 +157,7 @@ def gate_loss_options(cfg: GAMFQConfig) -> dict[str, float]:
         "gate_prior": cfg.gate_budget,
         "gate_prior_coef": cfg.gate_budget_coef if gate.budget else 0.0,
         "gate_score_coef": cfg.gate_score_coef if gate.estimator == "score_function" else 0.0,
+        "gate_warmup": cfg.gate_warmup,
     }
 
 

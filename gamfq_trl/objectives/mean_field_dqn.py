@@ -226,6 +226,11 @@ class MeanFieldDQNLoss(GroupLoss):
       with ``A_j`` the agent's own TD loss minus the batch mean, divided by the batch std
       (detached), and ``log p(g_jk)`` the ``gate_log_prob`` written by
       ``HardAttention(estimator="score_function")``.
+    * ``gate_warmup > 0``: both gate terms are returned detached (logged, no gradient) until
+      :meth:`set_progress` reports ``fraction >= gate_warmup`` (the training loop passes the
+      exploration schedule's fraction, so ``1.0`` = until exploration has decayed). With the
+      score-function estimator the gate then keeps its initial keep probabilities while the
+      teammates' actions are still mostly random.
 
     Args:
         q_network: a TensorDictModule writing ``action_value`` ``[*B, n, A]``.
@@ -242,6 +247,8 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_prior_coef: weight of the KL budget on the gate (0: off).
         gate_prior: the budget's keep probability ``p`` in ``(0, 1)``.
         gate_score_coef: weight of the score-function term (0: off).
+        gate_warmup: exploration-schedule fraction before which the gate terms carry no
+            gradient (0: never held back).
         reuse_mean_action: read the stored acting mean action on ``s`` and draw one for
             both passes on ``s'`` (above); raises ``ValueError`` when the network's mean
             action cannot be taken as given (:func:`network_given`).
@@ -333,6 +340,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_prior_coef: float = 0.0,
         gate_prior: float = 0.1,
         gate_score_coef: float = 0.0,
+        gate_warmup: float = 0.0,
         reuse_mean_action: bool = False,
         share_next_mean_action: bool = False,
         group: str | None = None,
@@ -348,10 +356,14 @@ class MeanFieldDQNLoss(GroupLoss):
             raise ValueError(f"gate_prior={gate_prior} must be in (0, 1)")
         if gate_prior_coef < 0 or gate_score_coef < 0:
             raise ValueError("gate_prior_coef and gate_score_coef must be >= 0")
+        if not gate_warmup >= 0.0:
+            raise ValueError(f"gate_warmup={gate_warmup} must be >= 0")
         self.delay_value = delay_value
         self.gate_prior_coef = gate_prior_coef
         self.gate_prior = gate_prior
         self.gate_score_coef = gate_score_coef
+        self.gate_warmup = float(gate_warmup)
+        self.gate_active = self.gate_warmup <= 0.0  # set by set_progress
         self.convert_to_functional(q_network, "q_network", create_target_params=delay_value)
         self.gamma = gamma
         self.loss_function = loss_function
@@ -387,6 +399,13 @@ class MeanFieldDQNLoss(GroupLoss):
         if self._ranking is None or self._ranking[0] != keys:
             self._ranking = (keys, value_given(self.q_network, *keys))
         return self._ranking[1]
+
+    def set_progress(self, fraction: float) -> None:
+        """Turn the gate terms' gradient on once ``fraction >= gate_warmup`` (called by
+        :meth:`~gamfq_trl.algorithms.base.GroupAgent.set_progress` with the exploration
+        schedule's fraction; it depends only on the episode count, so a resumed run gets
+        the same state)."""
+        self.gate_active = float(fraction) >= self.gate_warmup
 
     @property
     def temperature(self) -> float:
@@ -537,6 +556,10 @@ class MeanFieldDQNLoss(GroupLoss):
             result["loss_gate_score"] = self.gate_score_coef * self._gate_score(
                 out, per_agent.detach(), mask, denom
             )
+        if not self.gate_active:  # warm-up: logged, but not trained on
+            for key in ("loss_gate_prior", "loss_gate_score"):
+                if key in result:
+                    result[key] = result[key].detach()
         return TensorDict(result, [])
 
     def _gate_prior(self, out: TensorDictBase, mask: torch.Tensor) -> torch.Tensor:
