@@ -363,3 +363,24 @@ def test_saved_replay_buffer_holds_only_its_filled_rows(tmp_path):
     assert (a == b).all()
     restored.extend(TensorDict({"obs": torch.ones(5, 64), "n": {"a": torch.ones(5, 3)}}, [5]))
     assert len(restored) == 105 and (restored.storage._storage["obs"][100:105] == 1).all()
+
+
+def test_a_run_saved_before_an_option_existed_resumes_with_its_legacy_value(tmp_path):
+    """A checkpoint whose algo config lacks an option added later (``LEGACY_OPTIONS``)
+    resumes with the value it trained with, and only with that one (one-line error else)."""
+    from gamfq_trl.training.train import LEGACY_OPTIONS
+
+    opts = [*TINY, *SMALL_NETS, "algo=gamfq", "train.episodes=1"]
+    run_dir = tmp_path / "run"
+    train(compose_config(opts), run_dir)
+    last = run_dir / "checkpoints" / "last.pt"
+    state = read_checkpoint(last)
+    for name in LEGACY_OPTIONS["algo"]:
+        del state["config"]["algo"][name]  # as saved before the option existed
+    torch.save(state, last)
+    more = [*opts[:-1], "train.episodes=2", f"train.resume={run_dir}"]
+    with pytest.raises(ValueError, match=r"differs from this run's in gate_warmup;") as err:
+        train(compose_config([*more, "algo.gate_warmup=0.5"]), tmp_path / "x")
+    assert "algo.gate_warmup=0.0" in str(err.value) and "\n" not in str(err.value)
+    train(compose_config(more), tmp_path / "x")
+    assert [r["episode"] for r in rows(run_dir)] == [1, 2]

@@ -303,12 +303,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
 
 LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
-    "algo": {"share_next_mean_action": False},
+    "algo": {"share_next_mean_action": False, "gate_warmup": 0.0},
 }
 """Options added after runs were saved, with the value that reproduces how those runs
 trained: a checkpoint whose config lacks one resumes only with that value
 (``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
-2026-12-17)."""
+2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
