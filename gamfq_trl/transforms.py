@@ -246,6 +246,7 @@ class NeighborhoodTransform(_KeyAdder):
         return td
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """The input spec with the entries this transform writes added."""
         sizes = {g: observation_spec[g].shape[-1] for g in self.groups}
         pool = sum(sizes.values()) if self.neighborhood == "all" else None
         for g in self.groups:
@@ -322,6 +323,7 @@ class MAgentMinimapPosition(_KeyAdder):
         return td
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """The input spec with the entries this transform writes added."""
         for g in self.groups:
             sub = observation_spec[g]
             if sub[self.observation_key].shape[-1] < 2:
@@ -406,6 +408,7 @@ class PreviousActionOneHot(Transform):
         return next_tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """The input spec with the entries this transform writes added."""
         for g, a in self.n_actions.items():
             sub = observation_spec[g]
             sub[self.prev_action_key] = Bounded(

@@ -106,6 +106,8 @@ class BoltzmannActionSelector(TensorDictModuleBase):
         self.epsilon = e0 + f * (e1 - e0)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Write the chosen action (Boltzmann / epsilon-greedy over the alive agents' Q
+        values; greedy under a deterministic interaction type) into ``tensordict``."""
         q = tensordict.get(self.action_value_key, None)
         mask = tensordict.get(self.mask_key, None)
         if q is None or mask is None:

@@ -8,11 +8,16 @@ state"), so a loss can recompute one step from single transitions.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite, Unbounded
+
+if TYPE_CHECKING:
+    from torchrl.envs import TensorDictPrimer
 
 
 class _LSTMCellNet(nn.Module):
@@ -85,7 +90,9 @@ class MultiAgentLSTM(TensorDictModule):
             or [(group, "hidden"), ("next", group, "lstm_h"), ("next", group, "lstm_c")],
         )
 
-    def make_primer(self, n_agents: int | None = None, reset_key: str = "_reset"):
+    def make_primer(
+        self, n_agents: int | None = None, reset_key: str = "_reset"
+    ) -> TensorDictPrimer:
         """A ``TensorDictPrimer`` that puts zero ``(h, c)`` for ``n_agents`` agents (default:
         the constructor's) in the tensordict at every (partial) reset."""
         from torchrl.envs import TensorDictPrimer
@@ -103,7 +110,7 @@ class MultiAgentLSTM(TensorDictModule):
             reset_key=reset_key,
         )
 
-    def make_tensordict_primer(self):
+    def make_tensordict_primer(self) -> TensorDictPrimer:
         """torchrl's recurrent-module hook (as ``LSTMModule.make_tensordict_primer``): the
         :meth:`make_primer` of the constructor's ``n_agents``, found by the collector's
         ``auto_register_policy_transforms=True`` and by ``get_primers_from_module``."""

@@ -12,12 +12,16 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite, Unbounded
+
+if TYPE_CHECKING:
+    from torchrl.envs import TensorDictPrimer
 
 from gamfq_trl.modules._utils import gather_neighbors, neighbor_pairs
 
@@ -217,7 +221,9 @@ class DirichletMeanAction(TensorDictModule):
             out_keys=[(group, "mean_action"), ("next", group, "dirichlet_counts")],
         )
 
-    def make_primer(self, n_agents: int | None = None, reset_key: str = "_reset"):
+    def make_primer(
+        self, n_agents: int | None = None, reset_key: str = "_reset"
+    ) -> TensorDictPrimer:
         """A ``TensorDictPrimer`` writing zero counts for ``n_agents`` agents (default: the
         constructor's) at every (partial) reset."""
         from torchrl.envs import TensorDictPrimer
@@ -235,7 +241,7 @@ class DirichletMeanAction(TensorDictModule):
             reset_key=reset_key,
         )
 
-    def make_tensordict_primer(self):
+    def make_tensordict_primer(self) -> TensorDictPrimer:
         """torchrl's hook for modules with carried state: :meth:`make_primer` of the
         constructor's ``n_agents``."""
         return self.make_primer()

@@ -32,6 +32,8 @@ class GroupLoss(LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
+        """The transition entries the loss reads: action, alive mask, next reward and
+        termination, and the network's inputs on ``s`` and ``s'``."""
         network = getattr(self, self.network_attr)
         keys = [self.tensor_keys.action, self.tensor_keys.mask]
         keys += [("next", self.tensor_keys.reward), ("next", self.tensor_keys.terminated)]

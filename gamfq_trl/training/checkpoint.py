@@ -168,7 +168,9 @@ def read_last_checkpoint(ckpt_dir: str | Path) -> tuple[dict[str, Any], Path]:
         return state, prev
 
 
-def load_agents(state: dict[str, Any], agents: dict[str, GroupAgent], optimizers: bool = True):
+def load_agents(
+    state: dict[str, Any], agents: dict[str, GroupAgent], optimizers: bool = True
+) -> None:
     """Restore networks (and optimizers) of ``agents`` from a checkpoint dict."""
     missing = sorted(set(agents) - set(state["groups"]))
     if missing:

@@ -44,6 +44,8 @@ class SwitchablePolicy(TensorDictModuleBase):
         ]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Act with the live policy, or with the frozen snapshot (its selectors first take
+        the live ones' exploration schedule) when :attr:`use_snapshot` is set."""
         if not self.use_snapshot:
             return self.live(tensordict)
         for live_mod, frozen_mod in self._scheduled:
