@@ -120,7 +120,7 @@ def test_gate_warmup_holds_the_gate_terms_back_until_its_fraction() -> None:
         loss.zero_grad(set_to_none=True)
         loss.set_progress(fraction)
         out = loss(td)
-        assert float(out["loss_gate_prior"]) > 0  # still computed and logged
+        assert float(out["loss_gate_prior"].detach()) > 0  # still computed and logged
         sum(v for k, v in out.items() if k.startswith("loss")).backward()
         grads = _gate_grads(loss)
         if trained:
