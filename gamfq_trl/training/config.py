@@ -57,7 +57,7 @@ class TrainConfig:
             (:class:`~gamfq_trl.training.sharing.JointActing`: ~1.5x faster acting here, the
             same policy in distribution but another random stream, so a seed's run differs
             from the per-group one). Off by default: the documented results were trained
-            with one pass per group (README "Benchmarks").
+            with one pass per group (docs/benchmarks.md).
         eval_weights: the weights the greedy policy plays with outside training (in-training
             evaluation, ``best.pt`` selection, later face-offs): ``online`` or ``target`` (the
             soft-updated target network, a Polyak average of the online weights); see
