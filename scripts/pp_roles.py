@@ -30,8 +30,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-# two-sided 95% Student t quantiles by degrees of freedom (seeds - 1)
-_T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306}
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from gamfq_trl.evaluation.stats import seed_interval  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -64,12 +65,7 @@ def role_records(faceoff: dict[str, Any]) -> list[tuple[str, str, dict[str, floa
 
 def _mean_interval(values: list[float], upper: float = math.inf) -> dict[str, float | None]:
     """Mean and 95% t interval over seeds, clipped to the value's range ``[0, upper]``."""
-    mean = statistics.fmean(values)
-    if len(values) < 2:
-        return {"mean": mean, "low": None, "high": None, "seeds": len(values)}
-    half = _T95.get(len(values) - 1, 1.96) * statistics.stdev(values) / math.sqrt(len(values))
-    low, high = max(0.0, mean - half), min(upper, mean + half)
-    return {"mean": mean, "low": low, "high": high, "seeds": len(values)}
+    return seed_interval(values, low=0.0, high=upper)
 
 
 def role_table(faceoffs: list[dict[str, Any]]) -> dict[str, Any]:

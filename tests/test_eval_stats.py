@@ -20,6 +20,7 @@ from gamfq_trl.evaluation.stats import (
     paper_elo,
     paper_elo_match,
     predator_prey_winner,
+    seed_interval,
     summarize_outcomes,
     wilson_interval,
     win_rate,
@@ -50,6 +51,27 @@ def test_wilson_interval_holds_the_rate_at_both_ends(n: int) -> None:
     for k in (0, n):
         low, high = wilson_interval(k, n)
         assert low <= k / n <= high
+
+
+def test_seed_interval_is_a_t_interval_over_seeds() -> None:
+    # two seeds: t(1) = 12.706, sd = |a - b| / sqrt(2), half = 12.706 * sd / sqrt(2)
+    r = seed_interval([0.2, 0.4])
+    assert r["mean"] == pytest.approx(0.3) and r["seeds"] == 2
+    assert r["high"] - r["mean"] == pytest.approx(12.706 * 0.1)
+    # clipped to the value's range, and symmetric before clipping
+    c = seed_interval([0.2, 0.4], low=0.0, high=1.0)
+    assert (c["low"], c["high"]) == (0.0, 1.0)
+    same = seed_interval([0.5, 0.5, 0.5])
+    assert same["low"] == same["high"] == pytest.approx(0.5)
+    # one seed: a mean and no interval; none: an error
+    assert seed_interval([0.7]) == {"mean": 0.7, "low": None, "high": None, "seeds": 1}
+    with pytest.raises(ValueError, match="at least one"):
+        seed_interval([])
+    # many seeds: the normal quantile
+    many = seed_interval([0.0, 1.0] * 10)
+    assert many["high"] - many["mean"] == pytest.approx(
+        1.96 * np.std([0, 1] * 10, ddof=1) / math.sqrt(20)
+    )
 
 
 def test_win_rate_and_summary() -> None:

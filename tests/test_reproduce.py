@@ -178,6 +178,9 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert {(r["variant"], r["opponent"]) for r in summary["fixed"]} == {
         (a, o) for a in ("gamfq", "mfq") for o in ("scripted", "random")
     }
+    # one seed per variant: a mean over seeds but no interval over them
+    assert all(r["seed_low"] is None and r["seed_mean"] == r["win_rate"] for r in summary["fixed"])
+    assert "95% over seeds" in (task / "summary.md").read_text()
     assert "ELO Score1" in (task / "round_robin.md").read_text()
     assert (task / "faceoff_bars.png").is_file()
     # the report from the copied data alone, without the training folder

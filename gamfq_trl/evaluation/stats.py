@@ -15,6 +15,7 @@ Three kinds of numbers live here:
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Sequence
 from typing import Literal, NamedTuple
 
@@ -45,6 +46,7 @@ __all__ = [
     "paper_elo",
     "paper_elo_match",
     "predator_prey_winner",
+    "seed_interval",
     "summarize_outcomes",
     "wilson_interval",
     "win_rate",
@@ -76,6 +78,40 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / denom
     # the interval always holds p; rounding alone put 1 - 1e-16 as the top of 6 wins in 6
     return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
+
+
+# two-sided 95% Student t quantiles by degrees of freedom (seeds - 1)
+_T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+
+
+def seed_interval(
+    values: Sequence[float], low: float = -math.inf, high: float = math.inf
+) -> dict[str, float | int | None]:
+    """Mean over training seeds and its 95% Student t interval, clipped to ``[low, high]``.
+
+    ``values`` holds one number per seed (a run's win rate, catch fraction, ...), so the
+    interval says how far the mean would move with other seeds, which Wilson intervals over
+    pooled rounds do not. With one seed there is no interval (``low``/``high`` are None);
+    with three the t quantile is 4.3, so such intervals are wide. More than 10 seeds use
+    the normal quantile 1.96.
+
+    >>> r = seed_interval([0.57, 0.07, 0.23], low=0.0, high=1.0)
+    >>> round(r["mean"], 3), round(r["low"], 3), round(r["high"], 3), r["seeds"]
+    (0.29, 0.0, 0.924, 3)
+    """
+    vals = [float(v) for v in values]
+    if not vals:
+        raise ValueError("seed_interval needs at least one value")
+    mean = statistics.fmean(vals)
+    if len(vals) < 2:
+        return {"mean": mean, "low": None, "high": None, "seeds": len(vals)}
+    half = _T95.get(len(vals) - 1, 1.96) * statistics.stdev(vals) / math.sqrt(len(vals))
+    return {
+        "mean": mean,
+        "low": max(low, mean - half),
+        "high": min(high, mean + half),
+        "seeds": len(vals),
+    }
 
 
 def win_rate(wins: int, n: int) -> float:
