@@ -638,6 +638,14 @@ def write_summary(
     return md
 
 
+def _cached_rounds(path: Path) -> int | None:
+    """Rounds of the face-off cached at ``path`` (None when there is none or it is unreadable)."""
+    try:
+        return int(json.loads(path.read_text())["rounds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def evaluate_command(args: argparse.Namespace) -> int:
     """``evaluate``: copy, face the fixed opponents, round-robin, summarise one task."""
     if args.study not in ("main", "radius"):
@@ -671,10 +679,25 @@ def evaluate_command(args: argparse.Namespace) -> int:
         print(f"  run  {d.parent.name} {d.name}")
     for d in unfinished:
         print(f"  left out (not finished) {d.parent.name} {d.name}")
+    from gamfq_trl.evaluation.tournament import pair_cache_name
+
     n_pairs = len(done) * (len(done) - 1) // 2
+    labels = [f"{d.parent.name}/{d.name}" for d in done]
+    pairs_done = sum(
+        _cached_rounds(out / "faceoffs" / pair_cache_name(a, b)) == args.rounds
+        for i, a in enumerate(labels)
+        for b in labels[i + 1 :]
+    )
+    fixed_done = sum(
+        _cached_rounds(out / "vs_fixed" / f"faceoff_{a.replace('/', '_')}_vs_{o}.json")
+        == fixed_rounds
+        for a in labels
+        for o in opponents
+    )
     print(
-        f"  {n_pairs} round-robin pairs x {args.rounds} rounds, "
-        f"{len(done) * len(opponents)} fixed face-offs x {fixed_rounds} rounds"
+        f"  {n_pairs} round-robin pairs x {args.rounds} rounds ({pairs_done} cached), "
+        f"{len(done) * len(opponents)} fixed face-offs x {fixed_rounds} rounds "
+        f"({fixed_done} cached)"
     )
     if args.dry_run:
         return 0

@@ -161,6 +161,16 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     ev = ["evaluate", "--task", "battle", "--rounds", "2", "--num-envs", "1", "--n-boot", "10"]
     assert rep.main([*ev, "--root", str(root), "--out", str(out), "--no-progress"]) == 0
     task = out / "battle"
+    capsys.readouterr()
+    assert rep.main([*ev, "--root", str(root), "--out", str(out), "--dry-run"]) == 0
+    plan = capsys.readouterr().out  # the plan counts what a rerun would replay from the cache
+    assert (
+        "1 round-robin pairs x 2 rounds (1 cached), 4 fixed face-offs x 2 rounds (4 cached)" in plan
+    )
+    assert (
+        rep.main([*ev, "--rounds", "4", "--root", str(root), "--out", str(out), "--dry-run"]) == 0
+    )
+    assert "(0 cached)" in capsys.readouterr().out  # other rounds: nothing reusable
     assert (task / "runs" / "mfq" / "s0" / "checkpoints" / "final.pt").is_file()
     assert (task / "runs" / "mfq" / "s0" / "episodes.jsonl.gz").is_file()
     assert not (task / "runs" / "mfq" / "s0" / "episodes.jsonl").exists()
