@@ -16,6 +16,10 @@ round-robin (``faceoffs/*.json``, written by ``scripts/reproduce.py evaluate``) 
 Per variant (the run folder above ``s<seed>``) it gives the mean over seeds of the per-run
 means and a 95% interval over seeds (t interval on the seed means, clipped to the value's
 range; none with one seed).
+A matrix per variant pair (rows: the predators' variant, columns: the prey's; rounds pooled
+over every pair of their seeds, the diagonal from rounds between different seeds of one
+variant) gives the mean round length and the prey fraction left, so that one opponent that
+never catches (MFAC's predators) does not hide the others behind its pooled mean.
 Writes ``pp_roles.md`` and ``pp_roles.json`` into ``--out`` (default: the task folder).
 """
 
@@ -94,7 +98,26 @@ def role_table(faceoffs: list[dict[str, Any]]) -> dict[str, Any]:
                     "length": _mean_interval([h["length"] for h in have]),
                     "prey_fraction": _mean_interval([h["prey_fraction"] for h in have], 1.0),
                 }
-    return {"runs": runs, "variants": variants}
+    return {"runs": runs, "variants": variants, "matrix": role_matrix(faceoffs)}
+
+
+def role_matrix(faceoffs: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+    """``matrix[predator_variant][prey_variant]``: ``rounds``, mean ``length`` and mean
+    ``prey_fraction`` left, over every round in which runs of those variants met in those
+    roles (all their seed pairs pooled)."""
+    cells: dict[tuple[str, str], list[dict[str, float]]] = defaultdict(list)
+    for f in faceoffs:
+        recs = role_records(f)
+        for (pred, _, stats), (prey, _, _) in zip(recs[::2], recs[1::2]):
+            cells[pred.split("/")[0], prey.split("/")[0]].append(stats)
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for (pred, prey), rows in sorted(cells.items()):
+        out.setdefault(pred, {})[prey] = {
+            "rounds": len(rows),
+            "length": statistics.fmean(r["length"] for r in rows),
+            "prey_fraction": statistics.fmean(r["prey_fraction"] for r in rows),
+        }
+    return out
 
 
 def _fmt(cell: dict[str, Any], digits: int) -> str:
@@ -148,6 +171,25 @@ def to_markdown(table: dict[str, Any]) -> str:
                 ]
             )
         lines.append(f"| `{run}` | " + " | ".join(cells) + " |")
+    matrix = table.get("matrix") or {}
+    preys = sorted({prey for row in matrix.values() for prey in row})
+    if matrix:
+        lines += [
+            "",
+            "### By opponent: rows are the predators' variant, columns the prey's",
+            "",
+            "Mean round length (steps until the last prey is caught, or the episode limit) / "
+            "prey fraction left at the end, rounds pooled over every pair of seeds.",
+            "",
+            "| predators \\ prey | " + " | ".join(preys) + " |",
+            "|---|" + "---|" * len(preys),
+        ]
+        for pred, row in matrix.items():
+            cells = [
+                f"{row[q]['length']:.1f} / {row[q]['prey_fraction']:.3f}" if q in row else "—"
+                for q in preys
+            ]
+            lines.append(f"| {pred} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

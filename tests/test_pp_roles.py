@@ -81,3 +81,21 @@ def test_main_writes_tables_and_rejects_other_tasks(roles, tmp_path, capsys):
     assert "not predator_prey" in capsys.readouterr().err
     assert roles.main([str(tmp_path / "nowhere")]) == 2
     assert "no faceoffs/faceoff_*.json under" in capsys.readouterr().err
+
+
+def test_matrix_keeps_each_opponent_apart(roles):
+    # a's predators catch b's prey in 10 steps and never c's (500 steps, all 20 prey left);
+    # pooled, a's predator length would be 255, the matrix keeps both cells
+    fs = [
+        faceoff("a/s0", "b/s0", [("predator", 10, 0), ("prey", 40, 0)]),
+        faceoff("a/s0", "c/s0", [("predator", 500, 20), ("prey", 30, 0)]),
+        faceoff("a/s1", "b/s0", [("predator", 20, 1)]),
+    ]
+    table = roles.role_table(fs)
+    m = table["matrix"]
+    assert m["a"]["b"] == {"rounds": 2, "length": 15.0, "prey_fraction": pytest.approx(0.025)}
+    assert m["a"]["c"] == {"rounds": 1, "length": 500.0, "prey_fraction": 1.0}
+    assert m["b"]["a"]["length"] == 40.0 and m["c"]["a"]["length"] == 30.0
+    assert "b" not in m["c"]  # b and c never met
+    md = roles.to_markdown(table)
+    assert "| a | — | 15.0 / 0.025 | 500.0 / 1.000 |" in md
