@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 from gamfq_trl.evaluation.faceoff import FaceoffResult, faceoff, load_faceoff_json
 from gamfq_trl.evaluation.runs import RunError, load_run
-from gamfq_trl.evaluation.tournament import round_robin
+from gamfq_trl.evaluation.tournament import round_robin, tournament_from_matches
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -222,6 +222,21 @@ def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> Non
     assert "ELO Score1" in text and "GAMFQ-1" in text and "Bradley-Terry" in text
     assert len(json.loads(js.read_text())["matches"]) == 3
     assert len(list((tmp_path / "faceoffs").glob("faceoff_*.json"))) == 3
+
+
+def test_tournament_from_some_of_the_matches(runs: dict[str, Path], tmp_path: Path) -> None:
+    full = round_robin(
+        [runs["gamfq"], runs["mfq"], "scripted"], rounds=2, num_envs=1, n_boot=5, progress=False
+    )
+    algos = full.algos
+    part = tournament_from_matches(full.matches[:2], full.entries, algos, full.task, n_boot=5)
+    assert len(part.matches) == 2 and part.entries == full.entries
+    assert {r["name"] for r in part.ratings["run"]} == set(full.entries)  # still connected
+    missing = {(m.side1, m.side2) for m in full.matches[2:]}
+    a, b = missing.pop()
+    assert part.win_matrix()[a].get(b) is None and "| - |" in part.to_markdown()
+    with pytest.raises(ValueError, match="not among the entries"):
+        tournament_from_matches(full.matches, full.entries[:2], algos, full.task)
 
 
 def test_round_robin_that_gains_an_entry_replays_only_the_new_pairs(

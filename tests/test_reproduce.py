@@ -198,6 +198,24 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert _script("report").main([str(out), "--faceoff-rounds", "0"]) == 0
     md = (out / "report.md").read_text()
     assert "## Training curves" in md and "## Round-robin (`battle/round_robin.md`)" in md
+    # checkpoints gone (a new machine) and one fixed face-off lost: --cached-only rebuilds
+    # the tables from what is cached, loads nothing, and names what was not played
+    for ckpt in task.glob("runs/*/s*/checkpoints/final.pt"):
+        ckpt.unlink()
+    (task / "vs_fixed" / "faceoff_mfq_s0_vs_random.json").unlink()
+    (task / "summary.json").unlink()
+    capsys.readouterr()
+    assert rep.main([*ev, "--out", str(out), "--cached-only"]) == 0
+    printed = capsys.readouterr().out
+    assert "2 runs, 1 of 1 pairs, 3 of 4 fixed face-offs" in printed
+    assert "not played: mfq/s0 v random" in printed
+    cached = json.loads((task / "summary.json").read_text())
+    assert cached["not_played"] == ["mfq/s0 v random"]
+    assert cached["head_to_head"] == summary["head_to_head"]  # the same pair, the same table
+    assert [r for r in cached["fixed"] if r["opponent"] == "scripted"] == [
+        r for r in summary["fixed"] if r["opponent"] == "scripted"
+    ]
+    assert "**Incomplete**: 1 face-off(s) not played" in (task / "summary.md").read_text()
 
 
 @pytest.mark.slow

@@ -50,6 +50,7 @@ __all__ = [
     "rating_tables",
     "round_robin",
     "seed_bootstrap_ratings",
+    "tournament_from_matches",
 ]
 
 ALGO_NAMES = {
@@ -499,13 +500,45 @@ def round_robin(
         cached[(i, j)] = m
         bar.update()
     bar.close()
-    matches = [cached[p] for p in pairs]
-    return Tournament(
-        task=task,
-        rule=rule if task == "predator_prey" else None,
+    return tournament_from_matches(
+        [cached[p] for p in pairs],
         entries=[s.label for s in sides],
         algos={s.label: s.algo for s in sides},
-        matches=matches,
+        task=task,
+        rule=rule if task == "predator_prey" else None,
+        n_boot=n_boot,
+        seed=seed,
+    )
+
+
+def tournament_from_matches(
+    matches: list[FaceoffResult],
+    entries: list[str],
+    algos: dict[str, str],
+    task: str,
+    rule: str | None = None,
+    n_boot: int = 200,
+    seed: int = 0,
+) -> Tournament:
+    """The :class:`Tournament` tables of ``matches`` between ``entries`` (labels; ``algos``
+    maps each to its algorithm), without playing anything.
+
+    ``matches`` may cover only some of the pairs (e.g. the cached ones of a round-robin whose
+    checkpoints are gone): the win matrix shows ``-`` for a pair not played, and the
+    Bradley-Terry fits use the pairs there are, which rates every entry as long as the
+    played pairs connect them all. Raises ``ValueError`` for a match between labels not in
+    ``entries``.
+    """
+    known = set(entries)
+    for m in matches:
+        if m.side1 not in known or m.side2 not in known:
+            raise ValueError(f"match {m.side1} v {m.side2}: not among the entries {entries}")
+    return Tournament(
+        task=task,
+        rule=rule,
+        entries=list(entries),
+        algos=dict(algos),
+        matches=list(matches),
         paper_elo=paper_elo_rows(matches),
         ratings=rating_tables(matches, n_boot=n_boot, seed=seed),
     )
