@@ -21,8 +21,15 @@ runs, which skipped) is printed first; ``--dry-run`` prints only that (and the c
 ``<out>/radius/<task>``), plays every run against the fixed opponents and a side-swapped
 round-robin of all runs (cached per face-off, so a cut evaluation resumes), and writes
 ``summary.md``/``summary.json`` and the figures. Then ``python scripts/report.py
-results/reproduction --faceoff-rounds 0`` builds the report from those files alone. Bad
-input fails with a one-line error and exit code 2 before any work.
+results/reproduction --faceoff-rounds 0`` builds the report from those files alone.
+``evaluate --cached-only`` writes the same tables from the cached face-offs alone, for runs
+whose checkpoints are gone (the pairs not played are listed).
+
+``verify`` compares the episode logs of runs trained here with the copies committed under
+``<out>`` (every field but ``wall_time``): training is bit-for-bit reproducible on one
+CPU build, so a retrained run that matches its committed log has its original checkpoint
+back, and the cached face-offs hold for it. Bad input fails with a one-line error and exit
+code 2 before any work.
 """
 
 from __future__ import annotations
@@ -168,6 +175,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="play nothing: write the tables from the face-offs already under --out (for runs "
         "whose checkpoints are gone; the pairs not played are listed)",
     )
+    v = sub.add_parser("verify", help="compare retrained runs' logs with the committed copies")
+    v.add_argument("--task", required=True)
+    v.add_argument("--study", default="main", help="main | radius")
+    v.add_argument("--algos", default="", help="comma-separated variants (default: all found)")
+    v.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
+    v.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
     return p.parse_args(argv)
 
 
@@ -802,24 +815,24 @@ def summarise_cached(
     if len(labels) < 2:
         raise InputError(f"{out / 'runs'}: {len(labels)} evaluated runs, need >= 2")
 
-    def cached(path: Path) -> Any:
-        return load_faceoff_json(path) if _cached_rounds(path) is not None else None
+    def cached(path: Path, rounds: int) -> Any:
+        return load_faceoff_json(path) if _cached_rounds(path) == rounds else None
 
     fixed: dict[str, list[Any]] = {o: [] for o in opponents if fixed_rounds > 0}
     missing = []
     for o in fixed:
         for a in labels:
             path = out / "vs_fixed" / f"faceoff_{a.replace('/', '_')}_vs_{o}.json"
-            m = cached(path)
-            if m is not None and m.rounds == fixed_rounds:
+            m = cached(path, fixed_rounds)
+            if m is not None:
                 fixed[o].append(m)
             else:
                 missing.append(f"{a} v {o}")
     matches = []
     for i, a in enumerate(labels):
         for b in labels[i + 1 :]:
-            m = cached(out / "faceoffs" / pair_cache_name(a, b))
-            if m is not None and m.rounds == args.rounds and (m.side1, m.side2) == (a, b):
+            m = cached(out / "faceoffs" / pair_cache_name(a, b), args.rounds)
+            if m is not None and (m.side1, m.side2) == (a, b):
                 matches.append(m)
             else:
                 missing.append(f"{a} v {b}")
@@ -849,12 +862,76 @@ def summarise_cached(
     return 0
 
 
+# fields of an episode record that depend on the machine's speed, not on what was learned
+TIMING_FIELDS = ("wall_time",)
+
+
+def compare_episode_logs(
+    new: list[dict[str, Any]], committed: list[dict[str, Any]]
+) -> tuple[int, str | None]:
+    """How many of ``new``'s episodes equal ``committed``'s (all fields but
+    :data:`TIMING_FIELDS`), and the first difference as text (``None`` when there is none).
+    ``new`` may be a prefix (a run still training); episodes past ``committed``'s end differ."""
+    for i, rec in enumerate(new):
+        if i >= len(committed):
+            return i, f"episode {rec['episode']}: not in the committed log ({len(committed)})"
+        old = committed[i]
+        for key in sorted(set(rec) | set(old)):
+            if key not in TIMING_FIELDS and rec.get(key) != old.get(key):
+                return i, (
+                    f"episode {rec['episode']}: {key} = {rec.get(key)!r}, "
+                    f"committed {old.get(key)!r}"
+                )
+    return len(new), None
+
+
+def verify_command(args: argparse.Namespace) -> int:
+    """``verify``: exit 0 when every run trained here matches its committed log, else 1."""
+    from gamfq_trl.training.episode_stats import read_episode_log
+
+    if args.study not in ("main", "radius"):
+        raise InputError(f"--study {args.study!r}; allowed: main, radius")
+    tasks = RADIUS_TASKS if args.study == "radius" else TASKS
+    if args.task not in tasks:
+        raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
+    out = Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
+    only = _csv(args.algos)
+    copies = [
+        d
+        for d in (sorted((out / "runs").glob("*/s*")) if (out / "runs").is_dir() else [])
+        if not only or d.parent.name in only
+    ]
+    if not copies:
+        raise InputError(f"{out / 'runs'}: no committed run copies to compare with")
+    base = Path(args.root) / args.study / args.task
+    bad = compared = 0
+    for copy in copies:
+        here = base / copy.parent.name / copy.name
+        name = f"{copy.parent.name}/{copy.name}"
+        if not (here / "episodes.jsonl").is_file():
+            print(f"  {name}: not trained here ({here})")
+            continue
+        new, committed = read_episode_log(here), read_episode_log(copy)
+        same, diff = compare_episode_logs(new, committed)
+        compared += 1
+        if diff is None:
+            print(f"  {name}: identical over {same} of {len(committed)} episodes")
+        else:
+            bad += 1
+            print(f"  {name}: differs after {same} identical episodes ({diff})")
+    if not compared:
+        print(f"nothing to compare: no run of {out / 'runs'} is trained under {base}")
+    return 1 if bad or not compared else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Dispatch the subcommand; return the exit code."""
     args = parse_args(argv)
     try:
         if args.cmd == "evaluate":
             return evaluate_command(args)
+        if args.cmd == "verify":
+            return verify_command(args)
         return train_command(args)
     except (InputError, ValueError, FileNotFoundError) as err:  # RunError is a ValueError
         print(f"error: {err}", file=sys.stderr)

@@ -3,6 +3,7 @@ launcher commands, bad input, and a tiny train -> evaluate -> report round trip.
 
 from __future__ import annotations
 
+import gzip
 import importlib.util
 import json
 import sys
@@ -96,6 +97,10 @@ def test_plan_statuses_and_hydra_commands(tmp_path):
         ["evaluate", "--task", "battle", "--study", "nope"],
         ["evaluate", "--task", "battle", "--opponents", "nobody"],
         ["train", "--task", "battle", "--no-such-flag"],
+        ["evaluate", "--task", "battle", "--cached-only", "--out", "/nonexistent"],
+        ["verify", "--task", "nope"],
+        ["verify", "--task", "battle_gathering", "--study", "radius"],
+        ["verify", "--task", "battle", "--out", "/nonexistent"],  # no copies to compare with
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, tmp_path, capsys):
@@ -193,6 +198,22 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert "95% over seeds" in (task / "summary.md").read_text()
     assert "ELO Score1" in (task / "round_robin.md").read_text()
     assert (task / "faceoff_bars.png").is_file()
+    # the runs trained here match their copies; a changed copy is found, episode and field
+    capsys.readouterr()
+    verify = ["verify", "--task", "battle", "--root", str(root), "--out", str(out)]
+    assert rep.main(verify) == 0
+    assert "gamfq/s0: identical over 2 of 2 episodes" in capsys.readouterr().out
+    log = task / "runs" / "mfq" / "s0" / "episodes.jsonl.gz"
+    with gzip.open(log, "rt") as f:
+        rows = [json.loads(line) for line in f]
+    rows[1]["red/loss"] = -1.0
+    rows[0]["wall_time"] = 0.0  # timing is not compared
+    with gzip.open(log, "wt") as f:
+        f.writelines(json.dumps(r) + "\n" for r in rows)
+    assert rep.main(verify) == 1
+    assert "mfq/s0: differs after 1 identical episodes (episode 2: red/loss" in (
+        capsys.readouterr().out
+    )
     # the report from the copied data alone, without the training folder
     shutil.rmtree(root)
     assert _script("report").main([str(out), "--faceoff-rounds", "0"]) == 0
