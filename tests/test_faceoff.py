@@ -234,7 +234,9 @@ def test_tournament_from_some_of_the_matches(runs: dict[str, Path], tmp_path: Pa
     assert {r["name"] for r in part.ratings["run"]} == set(full.entries)  # still connected
     missing = {(m.side1, m.side2) for m in full.matches[2:]}
     a, b = missing.pop()
-    assert part.win_matrix()[a].get(b) is None and "| - |" in part.to_markdown()
+    assert part.win_matrix()[a].get(b) is None
+    assert "**2 of 3 pairs played**" in part.to_markdown()
+    assert "pairs played" not in full.to_markdown()
     with pytest.raises(ValueError, match="not among the entries"):
         tournament_from_matches(full.matches, full.entries[:2], algos, full.task)
 

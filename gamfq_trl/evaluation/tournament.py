@@ -268,6 +268,15 @@ class Tournament:
             f"## Round-robin on `{self.task}` ({len(self.entries)} entries, "
             f"{rounds} rounds per pair, sides swapped halfway{rule})",
             "",
+        ]
+        n_pairs = len(self.entries) * (len(self.entries) - 1) // 2
+        if len(self.matches) < n_pairs:
+            lines += [
+                f"**{len(self.matches)} of {n_pairs} pairs played**; the ratings come from "
+                "those (`-` in the win matrix: not played).",
+                "",
+            ]
+        lines += [
             "### Paper ELO score (Eq. 24-25, K = 32; layout of the paper's Tables 2-4)",
             "",
             "Team total rewards stand in for ratings (as in the paper): each score is the mean "
