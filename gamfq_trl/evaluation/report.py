@@ -200,17 +200,22 @@ def _ablation_rows(
     runs: list[RunInfo], faceoffs: list[tuple[Path, FaceoffResult]]
 ) -> tuple[list[dict[str, Any]], str]:
     """Performance against R per algorithm: win rate vs a fixed opponent if every run has
-    one, else the final team reward; mean and standard error over seeds."""
-    vs_fixed: dict[str, tuple[int, int, str]] = {}
+    a face-off against it (``scripted`` first, then ``chaser``, then ``random``), else the
+    final team reward; mean and standard error over seeds. A run that repeats another's
+    config and episode log (a study's copy of the same training, e.g. the radius study's
+    R = 6 runs and the main study's) counts once."""
+    runs = _distinct_runs(runs)
+    wins: dict[str, dict[str, tuple[int, int]]] = defaultdict(dict)
     for _, f in faceoffs:
         if f.path1 and f.algo2 in FIXED_OPPONENTS:
             s = f.summary()
-            vs_fixed[str(Path(f.path1).resolve())] = (s["wins"], s["rounds"], f.algo2)
-    use_wins = all(str(Path(r["path"]).resolve()) in vs_fixed for r in runs)
-    metric = "final team reward (last 10% of episodes)"
-    if use_wins:
-        opp = vs_fixed[str(Path(runs[0]["path"]).resolve())][2]
-        metric = f"win rate vs {opp}"
+            wins[str(Path(f.path1).resolve())][f.algo2] = (s["wins"], s["rounds"])
+    played = [set(wins.get(str(Path(r["path"]).resolve()), {})) for r in runs]
+    common = set.intersection(*played) if played else set()
+    opp = next((o for o in ("scripted", "chaser", "random") if o in common), None)
+    metric = f"win rate vs {opp}" if opp else "final team reward (last 10% of episodes)"
+    vs_fixed = {path: (*by_opp[opp], opp) for path, by_opp in wins.items() if opp in by_opp}
+    use_wins = opp is not None
     groups: dict[tuple[str, Any], list[float]] = defaultdict(list)
     for r in runs:
         if use_wins:
@@ -233,6 +238,18 @@ def _ablation_rows(
             }
         )
     return rows, metric
+
+
+def _distinct_runs(runs: list[RunInfo]) -> list[RunInfo]:
+    """``runs`` without the repeats of an earlier one: the same algorithm, task, seed and
+    R and the same episode log (curve for curve)."""
+    seen, out = set(), []
+    for r in runs:
+        key = (r["algo"], r["task"], r["seed"], r["radius"], repr(r["curve"]))
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out
 
 
 def build_report(
