@@ -681,13 +681,19 @@ def _cached_rounds(path: Path) -> int | None:
         return None
 
 
-def evaluate_command(args: argparse.Namespace) -> int:
-    """``evaluate``: copy, face the fixed opponents, round-robin, summarise one task."""
+def task_out(args: argparse.Namespace) -> Path:
+    """The results folder of ``--study``/``--task`` under ``--out``, both checked."""
     if args.study not in ("main", "radius"):
         raise InputError(f"--study {args.study!r}; allowed: main, radius")
     tasks = RADIUS_TASKS if args.study == "radius" else TASKS
     if args.task not in tasks:
         raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
+    return Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
+
+
+def evaluate_command(args: argparse.Namespace) -> int:
+    """``evaluate``: copy, face the fixed opponents, round-robin, summarise one task."""
+    out = task_out(args)
     fixed_rounds = args.rounds if args.fixed_rounds is None else args.fixed_rounds
     if args.rounds < 1 or fixed_rounds < 0 or args.num_envs < 1 or args.jobs < 1:
         raise InputError("--rounds, --num-envs and --jobs must be >= 1, --fixed-rounds >= 0")
@@ -696,7 +702,6 @@ def evaluate_command(args: argparse.Namespace) -> int:
     bad = [o for o in opponents if o not in FIXED]
     if bad:
         raise InputError(f"--opponents: unknown {bad}; allowed: {', '.join(FIXED)}")
-    out = Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
     if args.cached_only:
         return summarise_cached(args, out, opponents, fixed_rounds)
     root = Path(args.root)
@@ -889,12 +894,7 @@ def verify_command(args: argparse.Namespace) -> int:
     """``verify``: exit 0 when every run trained here matches its committed log, else 1."""
     from gamfq_trl.training.episode_stats import read_episode_log
 
-    if args.study not in ("main", "radius"):
-        raise InputError(f"--study {args.study!r}; allowed: main, radius")
-    tasks = RADIUS_TASKS if args.study == "radius" else TASKS
-    if args.task not in tasks:
-        raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
-    out = Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
+    out = task_out(args)
     only = _csv(args.algos)
     copies = [
         d
