@@ -681,6 +681,18 @@ def _cached_rounds(path: Path) -> int | None:
         return None
 
 
+def fixed_path(out: Path, label: str, opponent: str) -> Path:
+    """Where ``evaluate`` caches run ``label``'s face-off against a fixed opponent."""
+    return out / "vs_fixed" / f"faceoff_{label.replace('/', '_')}_vs_{opponent}.json"
+
+
+def run_copies(out: Path, only: list[str]) -> list[Path]:
+    """The run copies ``<out>/runs/<variant>/s<seed>`` (of the ``only`` variants, if given)."""
+    runs = out / "runs"
+    found = sorted(runs.glob("*/s*")) if runs.is_dir() else []
+    return [d for d in found if not only or d.parent.name in only]
+
+
 def task_out(args: argparse.Namespace) -> Path:
     """The results folder of ``--study``/``--task`` under ``--out``, both checked."""
     if args.study not in ("main", "radius"):
@@ -731,10 +743,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         for b in labels[i + 1 :]
     )
     fixed_done = sum(
-        _cached_rounds(out / "vs_fixed" / f"faceoff_{a.replace('/', '_')}_vs_{o}.json")
-        == fixed_rounds
-        for a in labels
-        for o in opponents
+        _cached_rounds(fixed_path(out, a, o)) == fixed_rounds for a in labels for o in opponents
     )
     print(
         f"  {n_pairs} round-robin pairs x {args.rounds} rounds ({pairs_done} cached), "
@@ -762,7 +771,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     fixed: dict[str, list[Any]] = {o: [] for o in opponents if fixed_rounds > 0}
     entries: list[Any] = [*sides, *fixed]  # runs, then the fixed opponents by name
     path_of = {
-        (i, len(sides) + k): out / "vs_fixed" / f"faceoff_{s.label.replace('/', '_')}_vs_{o}.json"
+        (i, len(sides) + k): fixed_path(out, s.label, o)
         for k, o in enumerate(fixed)
         for i, s in enumerate(sides)
     }
@@ -808,36 +817,26 @@ def summarise_cached(
     copies under ``out/runs``; pairs and fixed face-offs without a cached JSON of the asked
     rounds are left out and listed, in the output and in ``summary.md``."""
     from gamfq_trl.evaluation.faceoff import load_faceoff_json
-    from gamfq_trl.evaluation.tournament import pair_cache_name, tournament_from_matches
+    from gamfq_trl.evaluation.tournament import _cached_match, tournament_from_matches
 
-    only = _csv(args.algos)
-    labels = [
-        f"{d.parent.name}/{d.name}"
-        for d in sorted((out / "runs").glob("*/s*"))
-        if (out / "runs").is_dir()
-        if not only or d.parent.name in only
-    ]
+    labels = [f"{d.parent.name}/{d.name}" for d in run_copies(out, _csv(args.algos))]
     if len(labels) < 2:
         raise InputError(f"{out / 'runs'}: {len(labels)} evaluated runs, need >= 2")
-
-    def cached(path: Path, rounds: int) -> Any:
-        return load_faceoff_json(path) if _cached_rounds(path) == rounds else None
-
     fixed: dict[str, list[Any]] = {o: [] for o in opponents if fixed_rounds > 0}
     missing = []
     for o in fixed:
         for a in labels:
-            path = out / "vs_fixed" / f"faceoff_{a.replace('/', '_')}_vs_{o}.json"
-            m = cached(path, fixed_rounds)
-            if m is not None:
+            path = fixed_path(out, a, o)
+            m = load_faceoff_json(path) if path.is_file() else None
+            if m is not None and m.rounds == fixed_rounds:
                 fixed[o].append(m)
             else:
                 missing.append(f"{a} v {o}")
     matches = []
     for i, a in enumerate(labels):
         for b in labels[i + 1 :]:
-            m = cached(out / "faceoffs" / pair_cache_name(a, b), args.rounds)
-            if m is not None and (m.side1, m.side2) == (a, b):
+            m = _cached_match(out / "faceoffs", a, b, args.rounds)
+            if m is not None:
                 matches.append(m)
             else:
                 missing.append(f"{a} v {b}")
@@ -895,12 +894,7 @@ def verify_command(args: argparse.Namespace) -> int:
     from gamfq_trl.training.episode_stats import read_episode_log
 
     out = task_out(args)
-    only = _csv(args.algos)
-    copies = [
-        d
-        for d in (sorted((out / "runs").glob("*/s*")) if (out / "runs").is_dir() else [])
-        if not only or d.parent.name in only
-    ]
+    copies = run_copies(out, _csv(args.algos))
     if not copies:
         raise InputError(f"{out / 'runs'}: no committed run copies to compare with")
     base = Path(args.root) / args.study / args.task
