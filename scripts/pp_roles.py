@@ -21,22 +21,20 @@ over every pair of their seeds, the diagonal from rounds between different seeds
 variant) gives the mean round length and the prey fraction left, so that one opponent that
 never catches (MFAC's predators) does not hide the others behind its pooled mean.
 Writes ``pp_roles.md`` and ``pp_roles.json`` into ``--out`` (default: the task folder).
+``scripts/reproduce.py evaluate`` writes the same for predator-prey by itself; the tables come
+from :mod:`gamfq_trl.evaluation.roles`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
 import sys
-from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gamfq_trl.evaluation.stats import seed_interval  # noqa: E402
+from gamfq_trl.evaluation.roles import role_table, roles_markdown  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -45,152 +43,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("task_dir", help="results/reproduction/predator_prey (holds faceoffs/)")
     p.add_argument("--out", default=None, help="where pp_roles.md/json go (default: task_dir)")
     return p.parse_args(argv)
-
-
-def role_records(faceoff: dict[str, Any]) -> list[tuple[str, str, dict[str, float]]]:
-    """``(run, role, stats)`` per round of one face-off JSON: each round gives one predator
-    and one prey entry. ``stats``: ``length`` and ``prey_fraction`` (prey alive at the end /
-    prey at the start)."""
-    out = []
-    n_prey = faceoff["env_options"]["n_prey"]
-    for rec in faceoff["records"]:
-        side1_pred = rec["side1_group"] == "predator"
-        pred, prey = (
-            (faceoff["side1"], faceoff["side2"])
-            if side1_pred
-            else (faceoff["side2"], faceoff["side1"])
-        )
-        prey_alive = rec["side2_survivors"] if side1_pred else rec["side1_survivors"]
-        stats = {"length": float(rec["length"]), "prey_fraction": prey_alive / n_prey}
-        out.append((pred, "predator", stats))
-        out.append((prey, "prey", stats))
-    return out
-
-
-def _mean_interval(values: list[float], upper: float = math.inf) -> dict[str, float | None]:
-    """Mean and 95% t interval over seeds, clipped to the value's range ``[0, upper]``."""
-    return seed_interval(values, low=0.0, high=upper)
-
-
-def role_table(faceoffs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per-run and per-variant means of the round length and prey fraction in each role."""
-    pooled: dict[tuple[str, str], list[dict[str, float]]] = defaultdict(list)
-    for f in faceoffs:
-        for run, role, stats in role_records(f):
-            pooled[run, role].append(stats)
-    runs = {}
-    for (run, role), rows in sorted(pooled.items()):
-        runs.setdefault(run, {})[role] = {
-            "rounds": len(rows),
-            "length": statistics.fmean(r["length"] for r in rows),
-            "prey_fraction": statistics.fmean(r["prey_fraction"] for r in rows),
-        }
-    variants: dict[str, dict[str, dict[str, Any]]] = {}
-    by_variant: dict[str, list[str]] = defaultdict(list)
-    for run in runs:
-        by_variant[run.split("/")[0]].append(run)
-    for variant, names in sorted(by_variant.items()):
-        variants[variant] = {}
-        for role in ("predator", "prey"):
-            have = [runs[n][role] for n in names if role in runs[n]]
-            if have:
-                variants[variant][role] = {
-                    "length": _mean_interval([h["length"] for h in have]),
-                    "prey_fraction": _mean_interval([h["prey_fraction"] for h in have], 1.0),
-                }
-    return {"runs": runs, "variants": variants, "matrix": role_matrix(faceoffs)}
-
-
-def role_matrix(faceoffs: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
-    """``matrix[predator_variant][prey_variant]``: ``rounds``, mean ``length`` and mean
-    ``prey_fraction`` left, over every round in which runs of those variants met in those
-    roles (all their seed pairs pooled)."""
-    cells: dict[tuple[str, str], list[dict[str, float]]] = defaultdict(list)
-    for f in faceoffs:
-        recs = role_records(f)
-        for (pred, _, stats), (prey, _, _) in zip(recs[::2], recs[1::2]):
-            cells[pred.split("/")[0], prey.split("/")[0]].append(stats)
-    out: dict[str, dict[str, dict[str, float]]] = {}
-    for (pred, prey), rows in sorted(cells.items()):
-        out.setdefault(pred, {})[prey] = {
-            "rounds": len(rows),
-            "length": statistics.fmean(r["length"] for r in rows),
-            "prey_fraction": statistics.fmean(r["prey_fraction"] for r in rows),
-        }
-    return out
-
-
-def _fmt(cell: dict[str, Any], digits: int) -> str:
-    if cell["low"] is None:
-        return f"{cell['mean']:.{digits}f}"
-    return f"{cell['mean']:.{digits}f} ({cell['low']:.{digits}f}-{cell['high']:.{digits}f})"
-
-
-def to_markdown(table: dict[str, Any]) -> str:
-    """The per-variant table (95% over seeds) and the per-run table."""
-    lines = [
-        "## Predator-prey round-robin by role",
-        "",
-        "Pooled over every round-robin opponent; per variant the mean of the seed means with a "
-        "95% t interval over seeds. As predator lower length (faster catch) and lower prey "
-        "fraction are better; as prey, higher.",
-        "",
-        "| variant | seeds | as predator: round length | prey left | as prey: round length | prey left |",
-        "|---|---:|---|---|---|---|",
-    ]
-    for variant, roles in table["variants"].items():
-        pred, prey = roles.get("predator"), roles.get("prey")
-        seeds = (pred or prey)["length"]["seeds"]
-        cells = []
-        for role in (pred, prey):
-            cells += (
-                ["—", "—"]
-                if role is None
-                else [
-                    _fmt(role["length"], 1),
-                    _fmt(role["prey_fraction"], 3),
-                ]
-            )
-        lines.append(f"| {variant} | {seeds} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "| run | rounds as predator | length | prey left | rounds as prey | length | prey left |",
-    ]
-    lines.append("|---|---:|---:|---:|---:|---:|---:|")
-    for run, roles in table["runs"].items():
-        cells = []
-        for role in ("predator", "prey"):
-            r = roles.get(role)
-            cells += (
-                ["0", "—", "—"]
-                if r is None
-                else [
-                    str(r["rounds"]),
-                    f"{r['length']:.1f}",
-                    f"{r['prey_fraction']:.3f}",
-                ]
-            )
-        lines.append(f"| `{run}` | " + " | ".join(cells) + " |")
-    matrix = table.get("matrix") or {}
-    preys = sorted({prey for row in matrix.values() for prey in row})
-    if matrix:
-        lines += [
-            "",
-            "### By opponent: rows are the predators' variant, columns the prey's",
-            "",
-            "Mean round length (steps until the last prey is caught, or the episode limit) / "
-            "prey fraction left at the end, rounds pooled over every pair of seeds.",
-            "",
-            "| predators \\ prey | " + " | ".join(preys) + " |",
-            "|---|" + "---|" * len(preys),
-        ]
-        for pred, row in matrix.items():
-            cells = [
-                f"{row[q]['length']:.1f} / {row[q]['prey_fraction']:.3f}" if q in row else "—"
-                for q in preys
-            ]
-            lines.append(f"| {pred} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -212,8 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else task_dir
     out.mkdir(parents=True, exist_ok=True)
     (out / "pp_roles.json").write_text(json.dumps(table, indent=1) + "\n")
-    (out / "pp_roles.md").write_text(to_markdown(table))
-    print(to_markdown(table))
+    (out / "pp_roles.md").write_text(roles_markdown(table))
+    print(roles_markdown(table))
     return 0
 
 

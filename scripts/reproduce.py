@@ -516,6 +516,41 @@ def _radius_point(variant: str, mean: float, low: float, high: float) -> dict:
     return {"label": label, "radius": int(radius), "mean": mean, "low": low, "high": high}
 
 
+def _predator_prey_roles(
+    out: Path, study: str, fixed: dict[str, list[Any]], tournament: Any
+) -> tuple[list[dict[str, Any]], list[Path]]:
+    """Predator-prey by role: ``pp_roles.md``/``.json`` from the round-robin, the rows of
+    the runs against the fixed opponents, and (radius study) steps against R per role."""
+    from gamfq_trl.evaluation.plots import plot_radius_ablation
+    from gamfq_trl.evaluation.roles import fixed_role_rows, role_table, roles_markdown
+
+    table = role_table(tournament.matches)
+    (out / "pp_roles.json").write_text(json.dumps(table, indent=1) + "\n")
+    (out / "pp_roles.md").write_text(roles_markdown(table))
+    rows = fixed_role_rows(fixed)
+    figs = []
+    if study == "radius":
+        for opp in fixed:
+            for role, what in (
+                ("predator", f"steps our predators take to clear {opp}'s prey"),
+                ("prey", f"steps our prey hold out against {opp}'s predators"),
+            ):
+                pts = [
+                    _radius_point(r["variant"], **r["length"])
+                    for r in rows
+                    if r["opponent"] == opp and r["role"] == role
+                ]
+                figs.append(
+                    plot_radius_ablation(
+                        pts,
+                        out / f"radius_{role}_steps_vs_{opp}.png",
+                        metric=what,
+                        title="predator_prey: radius ablation (95% over rounds)",
+                    )
+                )
+    return rows, figs
+
+
 def write_summary(
     out: Path,
     task: str,
@@ -527,6 +562,7 @@ def write_summary(
     """``summary.md`` / ``summary.json`` and the figures of one evaluated task; ``missing``
     names the face-offs not played (``evaluate --cached-only``), stated at the top."""
     from gamfq_trl.evaluation.plots import plot_faceoff_bars, plot_radius_ablation
+    from gamfq_trl.evaluation.roles import fixed_roles_markdown
     from gamfq_trl.evaluation.stats import seed_interval, wilson_interval
 
     variant = lambda m, side: (m.side1 if side == 1 else m.side2).split("/s")[0]  # noqa: E731
@@ -620,8 +656,25 @@ def write_summary(
             bars, out / "faceoff_bars.png", title=f"{task}: face-offs pooled over seeds"
         )
     ]
+    role_rows: list[dict[str, Any]] = []
+    if task == "predator_prey":
+        role_rows, role_figs = _predator_prey_roles(out, study, fixed, tournament)
+        figs += role_figs
+        lines += [
+            "",
+            "## Predator-prey by role against the fixed opponents",
+            "",
+            "Win or loss says nothing here (every side-swapped pair ends 0.5 under the",
+            "fraction rule); what separates runs is how fast their predators clear the fixed",
+            "team's prey (fewer steps is better) and how long their prey hold out against the",
+            "fixed team's predators (more is better). Steps until the last prey is caught, or",
+            "the episode limit. Round-robin by role: `pp_roles.md`.",
+            "",
+            fixed_roles_markdown(role_rows),
+        ]
     if study == "radius":
-        for opp in fixed:
+        # win rates against a fixed team are 0.5 by construction on predator-prey (above)
+        for opp in fixed if task != "predator_prey" else ():
             pts = [
                 _radius_point(r["variant"], r["win_rate"], r["low"], r["high"])
                 for r in rows
@@ -661,6 +714,7 @@ def write_summary(
                 "study": study,
                 "not_played": list(missing or []),
                 "fixed": rows,
+                "fixed_by_role": role_rows,
                 "head_to_head": [
                     {"variant": a, "against": b, **h} for (a, b), h in sorted(heads.items())
                 ],

@@ -300,3 +300,60 @@ def test_evaluate_refuses_to_overwrite_runs_whose_checkpoints_are_elsewhere(tmp_
     (old / "checkpoints").mkdir()
     (old / "checkpoints" / "final.pt").write_bytes(b"")  # its checkpoint came back
     assert rep.evaluated_elsewhere(out / "battle", done) == []
+
+
+def _pp_faceoff(side1: str, side2: str, pred_len: int, prey_len: int, path: Path) -> None:
+    """A two-round predator-prey face-off JSON: side 1 as predator clears the prey in
+    ``pred_len`` steps, then as prey holds out ``prey_len`` steps (fraction rule: 1-0-1)."""
+    from gamfq_trl.evaluation.faceoff import FaceoffResult
+
+    def rec(half: int, group: str, length: int) -> dict:
+        pred1 = group == "predator"
+        return {
+            "round": half - 1, "half": half, "side1_group": group, "length": length,
+            "side1_result": "win" if pred1 else "loss", "side1_reward": 0.0,
+            "side2_reward": 0.0, "side1_survivors": 40 if pred1 else 0,
+            "side2_survivors": 0 if pred1 else 40,
+        }  # fmt: skip
+
+    FaceoffResult(
+        side1=side1, side2=side2, algo1=side1.split("/")[0], algo2=side2.split("/")[0],
+        path1=None, path2=None, task="predator_prey", rule="fraction", rounds=2, seed=0,
+        num_envs=1, which="final", env_options={"n_prey": 20, "max_steps": 500},
+        records=[rec(1, "predator", pred_len), rec(2, "prey", prey_len)],
+    ).to_json(path)  # fmt: skip
+
+
+def test_predator_prey_summary_scores_roles_not_win_rates(tmp_path, capsys):
+    # the radius study on predator-prey from cached face-offs: R=2 predators clear the
+    # scripted prey in 20 steps, R=4 in 40; the prey hold out 10 and 12 steps
+    out = tmp_path / "results"
+    task = out / "radius" / "predator_prey"
+    labels = {"gamfq_r2/s0": (20, 10), "gamfq_r4/s0": (40, 12)}
+    for label, (pred_len, prey_len) in labels.items():
+        (task / "runs" / label).mkdir(parents=True)
+        _pp_faceoff(label, "scripted", pred_len, prey_len, rep.fixed_path(task, label, "scripted"))
+    from gamfq_trl.evaluation.tournament import pair_cache_name
+
+    a, b = labels
+    _pp_faceoff(a, b, 30, 50, task / "faceoffs" / pair_cache_name(a, b))
+    argv = ["evaluate", "--study", "radius", "--task", "predator_prey", "--rounds", "2"]
+    assert rep.main([*argv, "--out", str(out), "--n-boot", "10", "--cached-only"]) == 0
+    summary = json.loads((task / "summary.json").read_text())
+    steps = {(r["variant"], r["role"]): r["length"]["mean"] for r in summary["fixed_by_role"]}
+    assert steps == {
+        ("gamfq_r2", "predator"): 20.0,
+        ("gamfq_r2", "prey"): 10.0,
+        ("gamfq_r4", "predator"): 40.0,
+        ("gamfq_r4", "prey"): 12.0,
+    }
+    assert all(r["win_rate"] == 0.5 for r in summary["fixed"])  # why roles are scored instead
+    assert (task / "radius_predator_steps_vs_scripted.png").is_file()
+    assert (task / "radius_prey_steps_vs_scripted.png").is_file()
+    assert not (task / "radius_vs_scripted.png").exists()  # a flat 0.5 line says nothing
+    md = (task / "summary.md").read_text()
+    assert "## Predator-prey by role against the fixed opponents" in md
+    assert "| gamfq_r4 | scripted | predator | 1 | 1 | 40.0 (40.0-40.0) |" in md
+    roles = json.loads((task / "pp_roles.json").read_text())  # the round-robin by role
+    assert roles["matrix"]["gamfq_r2"]["gamfq_r4"]["length"] == 30.0
+    assert roles["matrix"]["gamfq_r4"]["gamfq_r2"]["length"] == 50.0

@@ -3,8 +3,9 @@
 ``stats`` and ``actions`` need only numpy; ``opponents`` (the random / chaser / scripted
 ladder) and ``attacks`` (attack accuracy and reach use) need torch/tensordict and
 ``plots`` matplotlib, both imported here too. ``runs`` (load a trained run), ``faceoff``
-(rounds between two sides), ``tournament`` (round-robin + ratings) and ``report``
-(Markdown over a folder of runs) build on them; see README "Evaluation".
+(rounds between two sides), ``roles`` (predator-prey face-offs by role), ``tournament``
+(round-robin + ratings) and ``report`` (Markdown over a folder of runs) build on them; see
+README "Evaluation".
 """
 
 from __future__ import annotations
@@ -31,6 +32,14 @@ from .opponents import (
     make_opponent,
 )
 from .plots import plot_faceoff_bars, plot_radius_ablation, plot_training_curves
+from .roles import (
+    fixed_role_rows,
+    fixed_roles_markdown,
+    role_matrix,
+    role_records,
+    role_table,
+    roles_markdown,
+)
 from .runs import LoadedRun, RunError, find_run_dirs, load_run
 from .stats import (
     ELO_SCALE,
@@ -99,6 +108,12 @@ __all__ = [
     "plot_radius_ablation",
     "plot_training_curves",
     "predator_prey_winner",
+    "fixed_role_rows",
+    "fixed_roles_markdown",
+    "role_matrix",
+    "role_records",
+    "role_table",
+    "roles_markdown",
     "summarize_outcomes",
     "wilson_interval",
     "win_rate",
