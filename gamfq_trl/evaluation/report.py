@@ -21,6 +21,7 @@ import numpy as np
 
 from .faceoff import FaceoffResult, faceoff, load_faceoff_json
 from .plots import plot_faceoff_bars, plot_radius_ablation, plot_training_curves
+from .roles import role_records
 from .runs import FIXED_OPPONENTS, find_run_dirs
 from .stats import wilson_interval
 
@@ -201,26 +202,39 @@ def _ablation_rows(
 ) -> tuple[list[dict[str, Any]], str]:
     """Performance against R per algorithm: win rate vs a fixed opponent if every run has
     a face-off against it (``scripted`` first, then ``chaser``, then ``random``), else the
-    final team reward; mean and standard error over seeds. A run that repeats another's
-    config and episode log (a study's copy of the same training, e.g. the radius study's
-    R = 6 runs and the main study's) counts once."""
+    final team reward; mean and standard error over seeds. On predator-prey, where the
+    fraction rule holds every side-swapped win rate at 0.5, the face-off score is instead
+    the mean steps the run's predators take to clear the opponent's prey (fewer is better).
+    A run that repeats another's config and episode log (a study's copy of the same
+    training, e.g. the radius study's R = 6 runs and the main study's) counts once."""
     runs = _distinct_runs(runs)
-    wins: dict[str, dict[str, tuple[int, int]]] = defaultdict(dict)
+    met: dict[str, dict[str, FaceoffResult]] = defaultdict(dict)
     for _, f in faceoffs:
         if f.path1 and f.algo2 in FIXED_OPPONENTS:
-            s = f.summary()
-            wins[str(Path(f.path1).resolve())][f.algo2] = (s["wins"], s["rounds"])
-    played = [set(wins.get(str(Path(r["path"]).resolve()), {})) for r in runs]
+            met[str(Path(f.path1).resolve())][f.algo2] = f
+    played = [set(met.get(str(Path(r["path"]).resolve()), {})) for r in runs]
     common = set.intersection(*played) if played else set()
     opp = next((o for o in ("scripted", "chaser", "random") if o in common), None)
-    metric = f"win rate vs {opp}" if opp else "final team reward (last 10% of episodes)"
-    vs_fixed = {path: (*by_opp[opp], opp) for path, by_opp in wins.items() if opp in by_opp}
-    use_wins = opp is not None
+    by_role = bool(runs) and all(r["task"] == "predator_prey" for r in runs)
+    if opp is None:
+        metric = "final team reward (last 10% of episodes)"
+    elif by_role:
+        metric = f"steps our predators take to clear {opp}'s prey"
+    else:
+        metric = f"win rate vs {opp}"
     groups: dict[tuple[str, Any], list[float]] = defaultdict(list)
     for r in runs:
-        if use_wins:
-            w, n, _ = vs_fixed[str(Path(r["path"]).resolve())]
-            v = w / n if n else math.nan
+        if opp is not None:
+            f = met[str(Path(r["path"]).resolve())][opp]
+            if by_role:
+                recs = role_records(f)
+                steps = [
+                    s["length"] for run, role, s in recs if (run, role) == (f.side1, "predator")
+                ]
+                v = float(np.mean(steps)) if steps else math.nan
+            else:
+                s = f.summary()
+                v = s["wins"] / s["rounds"] if s["rounds"] else math.nan
         else:
             v = float(np.nanmean(list(r["final"].values())))
         groups[(r["algo"], r["radius"])].append(v)
