@@ -23,7 +23,10 @@ round-robin of all runs (cached per face-off, so a cut evaluation resumes), and 
 ``summary.md``/``summary.json`` and the figures. Then ``python scripts/report.py
 results/reproduction --faceoff-rounds 0`` builds the report from those files alone.
 ``evaluate --cached-only`` writes the same tables from the cached face-offs alone, for runs
-whose checkpoints are gone (the pairs not played are listed).
+whose checkpoints are gone (the pairs not played are listed); ``evaluate --play-missing``
+first plays the uncached face-offs among the runs whose checkpoints are here (retrained runs
+must match their committed logs), so a study can be finished with only the runs its
+missing pairs need.
 
 ``verify`` compares the episode logs of runs trained here with the copies committed under
 ``<out>`` (every field but ``wall_time``): training is bit-for-bit reproducible on one
@@ -174,6 +177,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="play nothing: write the tables from the face-offs already under --out (for runs "
         "whose checkpoints are gone; the pairs not played are listed)",
+    )
+    e.add_argument(
+        "--play-missing",
+        action="store_true",
+        help="play the uncached face-offs among the runs whose checkpoints are under --root "
+        "(each retrained run must match its committed episode log), then write the tables "
+        "from every cached face-off, as --cached-only does",
     )
     v = sub.add_parser("verify", help="compare retrained runs' logs with the committed copies")
     v.add_argument("--task", required=True)
@@ -437,6 +447,24 @@ def collect_finished(
         elif (d / "checkpoints").is_dir():
             unfinished.append(d)
     return done, unfinished
+
+
+def check_retrained(out: Path, done: list[Path]) -> None:
+    """``evaluate --play-missing`` mixes new face-offs with cached ones, so each run of
+    ``done`` that ``out`` already holds a copy of must be the same training: its episode log
+    equal to the copy's (all fields but the wall time; ``verify`` prints the same check)."""
+    from gamfq_trl.training.episode_stats import read_episode_log
+
+    for d in done:
+        copy = out / "runs" / d.parent.name / d.name
+        if not copy.is_dir():
+            continue
+        same, diff = compare_episode_logs(read_episode_log(d), read_episode_log(copy))
+        if diff is not None:
+            raise InputError(
+                f"{d}: not the run evaluated before under {copy} (after {same} identical "
+                f"episodes, {diff}); --play-missing would mix two trainings' face-offs"
+            )
 
 
 def evaluated_elsewhere(out: Path, done: list[Path]) -> list[str]:
@@ -768,6 +796,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
     bad = [o for o in opponents if o not in FIXED]
     if bad:
         raise InputError(f"--opponents: unknown {bad}; allowed: {', '.join(FIXED)}")
+    if args.cached_only and args.play_missing:
+        raise InputError("--cached-only plays nothing and --play-missing plays: give one")
     if args.cached_only:
         return summarise_cached(args, out, opponents, fixed_rounds)
     root = Path(args.root)
@@ -775,13 +805,16 @@ def evaluate_command(args: argparse.Namespace) -> int:
     if len(done) < 2:
         raise InputError(f"{root / args.study / args.task}: {len(done)} finished runs, need >= 2")
     missing = evaluated_elsewhere(out, done)
-    if missing:
+    if missing and not args.play_missing:
         raise InputError(
             f"{out} holds {len(missing)} evaluated run(s) whose checkpoints are not under "
             f"{root / args.study / args.task} (e.g. {missing[0]}): evaluating the {len(done)} "
             "here would overwrite their tables; put their checkpoints back (final.pt), give "
-            "another --out, or rebuild the tables from the cached face-offs (--cached-only)"
+            "another --out, play only the missing face-offs of the runs here (--play-missing) "
+            "or rebuild the tables from the cached face-offs (--cached-only)"
         )
+    if args.play_missing:
+        check_retrained(out, done)
     print(f"plan: evaluate {args.study} {args.task}: {len(done)} finished runs -> {out}")
     for d in done:
         print(f"  run  {d.parent.name} {d.name}")
@@ -857,6 +890,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
         save_dir=out / "faceoffs",
         jobs=args.jobs,
     )
+    if args.play_missing:  # the tables over every run evaluated here, from the cache
+        return summarise_cached(args, out, opponents, fixed_rounds)
     md, _ = t.write(out)
     summary = write_summary(out, args.task, args.study, fixed, t)
     print(f"wrote {md} and {summary}")

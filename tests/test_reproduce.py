@@ -357,3 +357,43 @@ def test_predator_prey_summary_scores_roles_not_win_rates(tmp_path, capsys):
     roles = json.loads((task / "pp_roles.json").read_text())  # the round-robin by role
     assert roles["matrix"]["gamfq_r2"]["gamfq_r4"]["length"] == 30.0
     assert roles["matrix"]["gamfq_r4"]["gamfq_r2"]["length"] == 50.0
+
+
+def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
+    """A new machine with one run retrained: ``--play-missing`` plays the pairs the cache
+    lacks among the runs here, checks the retrained run is the evaluated one, and writes the
+    tables over every run from the cache."""
+    root, out = tmp_path / "runs", tmp_path / "results"
+    argv = ["train", "--task", "battle", "--algos", "mfq", "--seeds", "0", "1", "2"]
+    argv += ["--episodes", "1", "--root", str(root), "--extra", *TINY_EXTRA]
+    assert rep.main(argv) == 0
+    ev = ["evaluate", "--task", "battle", "--rounds", "2", "--fixed-rounds", "0"]
+    ev += ["--num-envs", "1", "--n-boot", "10", "--no-progress", "--out", str(out)]
+    assert rep.main([*ev, "--root", str(root)]) == 0
+    task = out / "battle"
+    full = json.loads((task / "summary.json").read_text())["head_to_head"]
+    # the machine is replaced: s2's checkpoints are gone, s0 v s1 was never cached
+    for ckpt in [*root.glob("main/battle/mfq/s2/checkpoints"), task / "runs/mfq/s2/checkpoints"]:
+        for f in ckpt.iterdir():
+            f.unlink()
+    pair = task / "faceoffs" / "faceoff_mfq_s0__mfq_s1.json"
+    pair.unlink()
+    assert rep.main([*ev, "--root", str(root)]) == 2  # would drop s2's results
+    assert "--play-missing" in capsys.readouterr().err
+    assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 0
+    printed = capsys.readouterr().out
+    assert "3 runs, 3 of 3 pairs" in printed and "not played" not in printed
+    assert pair.is_file()  # played again, the others came from the cache
+    summary = json.loads((task / "summary.json").read_text())
+    assert summary["head_to_head"] == full and summary["not_played"] == []
+    # a retrained run that is not the evaluated one is refused before anything is played
+    log = task / "runs" / "mfq" / "s1" / "episodes.jsonl.gz"
+    with gzip.open(log, "rt") as f:
+        rows = [json.loads(line) for line in f]
+    rows[0]["red/loss"] = -1.0
+    with gzip.open(log, "wt") as f:
+        f.writelines(json.dumps(r) + "\n" for r in rows)
+    pair.unlink()
+    assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 2
+    assert "not the run evaluated before" in capsys.readouterr().err and not pair.exists()
+    assert rep.main([*ev, "--root", str(root), "--play-missing", "--cached-only"]) == 2
