@@ -378,12 +378,19 @@ def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
             f.unlink()
     pair = task / "faceoffs" / "faceoff_mfq_s0__mfq_s1.json"
     pair.unlink()
+    # s1 retrained on the new machine: the same episodes, other wall times, a newer file
+    here = root / "main" / "battle" / "mfq" / "s1" / "episodes.jsonl"
+    rows = [json.loads(line) for line in here.read_text().splitlines()]
+    here.write_text("".join(json.dumps(r | {"wall_time": 1e6}) + "\n" for r in rows))
+    log_copy = task / "runs" / "mfq" / "s1" / "episodes.jsonl.gz"
+    committed = log_copy.read_bytes()
     assert rep.main([*ev, "--root", str(root)]) == 2  # would drop s2's results
     assert "--play-missing" in capsys.readouterr().err
     assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 0
     printed = capsys.readouterr().out
     assert "3 runs, 3 of 3 pairs" in printed and "not played" not in printed
     assert pair.is_file()  # played again, the others came from the cache
+    assert log_copy.read_bytes() == committed  # the original's log (and wall times) kept
     summary = json.loads((task / "summary.json").read_text())
     assert summary["head_to_head"] == full and summary["not_played"] == []
     # a retrained run that is not the evaluated one is refused before anything is played
