@@ -449,17 +449,26 @@ def collect_finished(
     return done, unfinished
 
 
+def compare_with_copy(here: Path, copy: Path) -> tuple[int, int, str | None]:
+    """The run trained at ``here`` against its evaluated copy ``copy``: the identical
+    episodes, the copy's episode count and the first difference (``None``: none), by
+    :func:`compare_episode_logs`. Shared by ``verify`` and :func:`check_retrained`."""
+    from gamfq_trl.training.episode_stats import read_episode_log
+
+    committed = read_episode_log(copy)
+    same, diff = compare_episode_logs(read_episode_log(here), committed)
+    return same, len(committed), diff
+
+
 def check_retrained(out: Path, done: list[Path]) -> None:
     """``evaluate --play-missing`` mixes new face-offs with cached ones, so each run of
     ``done`` that ``out`` already holds a copy of must be the same training: its episode log
     equal to the copy's (all fields but the wall time; ``verify`` prints the same check)."""
-    from gamfq_trl.training.episode_stats import read_episode_log
-
     for d in done:
         copy = out / "runs" / d.parent.name / d.name
         if not copy.is_dir():
             continue
-        same, diff = compare_episode_logs(read_episode_log(d), read_episode_log(copy))
+        same, _, diff = compare_with_copy(d, copy)
         if diff is not None:
             raise InputError(
                 f"{d}: not the run evaluated before under {copy} (after {same} identical "
@@ -847,7 +856,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     from gamfq_trl.evaluation.faceoff import faceoff, load_faceoff_json
     from gamfq_trl.evaluation.runs import load_run
-    from gamfq_trl.evaluation.tournament import play_in_processes, round_robin
+    from gamfq_trl.evaluation.tournament import (
+        play_in_processes,
+        play_round_robin,
+        round_robin,
+    )
 
     torch.set_num_threads(1)
     sides = []
@@ -885,17 +898,17 @@ def evaluate_command(args: argparse.Namespace) -> int:
         res = results[(i, j)]
         fixed[entries[j]].append(res)
         print(f"  {entries[i].label} vs {entries[j]}: {res.summary()['win_rate']:.2f}", flush=True)
-    t = round_robin(
-        sides,
+    rr_opts = dict(
         rounds=args.rounds,
         num_envs=args.num_envs,
-        n_boot=args.n_boot,
         progress=not args.no_progress,
         save_dir=out / "faceoffs",
         jobs=args.jobs,
     )
-    if args.play_missing:  # the tables over every run evaluated here, from the cache
+    if args.play_missing:  # play what the cache lacks, then rate every run evaluated here
+        play_round_robin(sides, **rr_opts)
         return summarise_cached(args, out, opponents, fixed_rounds)
+    t = round_robin(sides, n_boot=args.n_boot, **rr_opts)
     md, _ = t.write(out)
     summary = write_summary(out, args.task, args.study, fixed, t)
     print(f"wrote {md} and {summary}")
@@ -984,8 +997,6 @@ def compare_episode_logs(
 
 def verify_command(args: argparse.Namespace) -> int:
     """``verify``: exit 0 when every run trained here matches its committed log, else 1."""
-    from gamfq_trl.training.episode_stats import read_episode_log
-
     out = task_out(args)
     copies = run_copies(out, _csv(args.algos))
     if not copies:
@@ -998,11 +1009,10 @@ def verify_command(args: argparse.Namespace) -> int:
         if not (here / "episodes.jsonl").is_file():
             print(f"  {name}: not trained here ({here})")
             continue
-        new, committed = read_episode_log(here), read_episode_log(copy)
-        same, diff = compare_episode_logs(new, committed)
+        same, n_committed, diff = compare_with_copy(here, copy)
         compared += 1
         if diff is None:
-            print(f"  {name}: identical over {same} of {len(committed)} episodes")
+            print(f"  {name}: identical over {same} of {n_committed} episodes")
         else:
             bad += 1
             print(f"  {name}: differs after {same} identical episodes ({diff})")

@@ -263,6 +263,29 @@ def test_round_robin_that_gains_an_entry_replays_only_the_new_pairs(
     assert all("scripted" in pair for pair in played[1:])
 
 
+def test_play_round_robin_plays_the_pairs_round_robin_rates(
+    runs: dict[str, Path], tmp_path: Path, monkeypatch
+) -> None:
+    import gamfq_trl.evaluation.tournament as tournament
+
+    entries = [runs["gamfq"], runs["mfq"], "scripted"]
+    opts = dict(rounds=2, num_envs=1, progress=False, save_dir=tmp_path / "fo")
+    sides, task, matches = tournament.play_round_robin(entries, **opts)
+    assert [s.label for s in sides][2] == "scripted" and task == "battle"
+    assert [(m.side1, m.side2) for m in matches] == [
+        (sides[i].label, sides[j].label) for i, j in ((0, 1), (0, 2), (1, 2))
+    ]
+
+    def no_rating(*a, **kw):  # play_round_robin must not fit ratings
+        raise AssertionError("rated")
+
+    monkeypatch.setattr(tournament, "rating_tables", no_rating)
+    tournament.play_round_robin(entries, **opts)  # from the cache now, still unrated
+    monkeypatch.undo()
+    t = round_robin(entries, n_boot=5, **opts)  # the same matches, from the cache
+    assert [m.to_dict() for m in t.matches] == [m.to_dict() for m in matches]
+
+
 def test_round_robin_in_two_processes_equals_one(runs: dict[str, Path], tmp_path: Path) -> None:
     entries = [runs["gamfq"], runs["mfq"], "scripted"]
     opts = dict(rounds=2, num_envs=1, n_boot=5, progress=False)

@@ -48,6 +48,7 @@ __all__ = [
     "paper_elo_rows",
     "play_in_processes",
     "rating_tables",
+    "play_round_robin",
     "round_robin",
     "seed_bootstrap_ratings",
     "tournament_from_matches",
@@ -441,7 +442,7 @@ def play_in_processes(
         _WORKER_SIDES = []
 
 
-def round_robin(
+def play_round_robin(
     entries: list[str | Path | LoadedRun],
     rounds: int = 1000,
     num_envs: int = 8,
@@ -450,22 +451,17 @@ def round_robin(
     task: str | None = None,
     task_options: dict[str, Any] | None = None,
     rule: PredatorPreyRule = DEFAULT_PP_RULE,
-    n_boot: int = 200,
     progress: bool = True,
     save_dir: str | Path | None = None,
     jobs: int = 1,
-) -> Tournament:
-    """Every pair of ``entries`` (run dirs, ``random``, ``chaser``, ``scripted``) plays a face-off.
+) -> tuple[list[LoadedRun], str, list[FaceoffResult]]:
+    """Play (or take from ``save_dir``'s cache) every pair of ``entries``, without rating.
 
-    All runs are loaded (and checked to share a task) before any round is played. With
-    ``save_dir``, each match is also written as ``<save_dir>/faceoff_<label i>__<label j>.json``
-    (``/`` in labels becomes ``_``) and an existing file of that name with the same rounds is
-    reused instead of replayed: an interrupted tournament resumes, and one that gains entries
-    replays only the new pairs (the name holds the labels, not the list positions).
-
-    ``jobs > 1`` plays the pairs not cached in that many worker processes (forked, one torch
-    thread each; a face-off's result depends only on its seed, so it is the same as in one
-    process) and needs ``save_dir``, through which the results come back.
+    Returns the loaded sides, their common task and one match per pair in
+    ``itertools.combinations`` order. :func:`round_robin` is this plus the rating tables;
+    callers that rate from their own set of matches (e.g. ``reproduce.py evaluate
+    --play-missing``, which adds the cached pairs of runs no longer here) call this one and
+    skip a bootstrap they would discard.
     """
     if jobs < 1:
         raise ValueError(f"jobs={jobs}: need >= 1")
@@ -509,8 +505,50 @@ def round_robin(
         cached[(i, j)] = m
         bar.update()
     bar.close()
+    return sides, task, [cached[p] for p in pairs]
+
+
+def round_robin(
+    entries: list[str | Path | LoadedRun],
+    rounds: int = 1000,
+    num_envs: int = 8,
+    seed: int = 0,
+    which: str = "final",
+    task: str | None = None,
+    task_options: dict[str, Any] | None = None,
+    rule: PredatorPreyRule = DEFAULT_PP_RULE,
+    n_boot: int = 200,
+    progress: bool = True,
+    save_dir: str | Path | None = None,
+    jobs: int = 1,
+) -> Tournament:
+    """Every pair of ``entries`` (run dirs, ``random``, ``chaser``, ``scripted``) plays a face-off.
+
+    All runs are loaded (and checked to share a task) before any round is played. With
+    ``save_dir``, each match is also written as ``<save_dir>/faceoff_<label i>__<label j>.json``
+    (``/`` in labels becomes ``_``) and an existing file of that name with the same rounds is
+    reused instead of replayed: an interrupted tournament resumes, and one that gains entries
+    replays only the new pairs (the name holds the labels, not the list positions).
+
+    ``jobs > 1`` plays the pairs not cached in that many worker processes (forked, one torch
+    thread each; a face-off's result depends only on its seed, so it is the same as in one
+    process) and needs ``save_dir``, through which the results come back.
+    """
+    sides, task, matches = play_round_robin(
+        entries,
+        rounds=rounds,
+        num_envs=num_envs,
+        seed=seed,
+        which=which,
+        task=task,
+        task_options=task_options,
+        rule=rule,
+        progress=progress,
+        save_dir=save_dir,
+        jobs=jobs,
+    )
     return tournament_from_matches(
-        [cached[p] for p in pairs],
+        matches,
         entries=[s.label for s in sides],
         algos={s.label: s.algo for s in sides},
         task=task,
