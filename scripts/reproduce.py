@@ -506,20 +506,21 @@ def _gzip_copy(src: Path, dst: Path) -> None:
     tmp.replace(dst)
 
 
-def copy_run(src: Path, dst: Path, keep_log: bool = False) -> Path:
+def copy_run(src: Path, dst: Path, keep_committed: bool = False) -> Path:
     """Copy what evaluation and the report need of a finished run (final.pt ~3 MB, the
     episode log as ``episodes.jsonl.gz``, the Hydra config); files already copied and not
     older than their source are kept. A plain ``episodes.jsonl`` left in ``dst`` by an
-    older copy is removed (the readers would prefer it to the ``.gz``). ``keep_log``: keep
-    an existing log copy whatever its age (a retrained run checked equal to it by
-    :func:`check_retrained` differs only in its wall times, and the copy has the original's)."""
+    older copy is removed (the readers would prefer it to the ``.gz``). ``keep_committed``:
+    keep an existing log and config copy whatever their age (a retrained run checked equal
+    to it by :func:`check_retrained` differs only in its wall times, and in its config's
+    ``train.resume`` path when it was resumed; the copies are the original's)."""
     for rel, out in (
         ("checkpoints/final.pt", "checkpoints/final.pt"),
         ("episodes.jsonl", "episodes.jsonl.gz"),
         (".hydra/config.yaml", ".hydra/config.yaml"),
     ):
         s, d = src / rel, dst / out
-        if keep_log and out.endswith(".gz") and d.is_file():
+        if keep_committed and not out.endswith(".pt") and d.is_file():
             continue
         if s.is_file() and (not d.is_file() or d.stat().st_mtime < s.stat().st_mtime):
             d.parent.mkdir(parents=True, exist_ok=True)
@@ -865,7 +866,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     sides = []
     for d in done:
-        copy = copy_run(d, out / "runs" / d.parent.name / d.name, keep_log=args.play_missing)
+        copy = copy_run(d, out / "runs" / d.parent.name / d.name, keep_committed=args.play_missing)
         side = load_run(_rel(copy))
         side.label = f"{d.parent.name}/{d.name}"
         # Bradley-Terry per variant, bootstrapped over seeds: the algorithm in the main study

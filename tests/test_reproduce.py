@@ -384,6 +384,12 @@ def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
     here.write_text("".join(json.dumps(r | {"wall_time": 1e6}) + "\n" for r in rows))
     log_copy = task / "runs" / "mfq" / "s1" / "episodes.jsonl.gz"
     committed = log_copy.read_bytes()
+    # ... and resumed there: its config names that machine's run dir
+    cfg_here = root / "main" / "battle" / "mfq" / "s1" / ".hydra" / "config.yaml"
+    cfg_here.write_text(cfg_here.read_text().replace("resume: null", "resume: /elsewhere/s1"))
+    cfg_copy = task / "runs" / "mfq" / "s1" / ".hydra" / "config.yaml"
+    committed_cfg = cfg_copy.read_bytes()
+    assert b"resume: null" in committed_cfg
     assert rep.main([*ev, "--root", str(root)]) == 2  # would drop s2's results
     assert "--play-missing" in capsys.readouterr().err
     assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 0
@@ -391,6 +397,7 @@ def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
     assert "3 runs, 3 of 3 pairs" in printed and "not played" not in printed
     assert pair.is_file()  # played again, the others came from the cache
     assert log_copy.read_bytes() == committed  # the original's log (and wall times) kept
+    assert cfg_copy.read_bytes() == committed_cfg  # and its config
     summary = json.loads((task / "summary.json").read_text())
     assert summary["head_to_head"] == full and summary["not_played"] == []
     # a retrained run that is not the evaluated one is refused before anything is played
