@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -106,6 +107,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+# exit codes of a train.py stopped by a signal (128 + the signal; 130 also after a second
+# Ctrl-C): it keeps a checkpoint to resume from
+STOPPED_BY = {128 + signal.SIGTERM: "SIGTERM", 128 + signal.SIGINT: "SIGINT"}
+
+
 def train_run(run_dir: Path, overrides: list[str], seed: int) -> float:
     """Train (or resume, or skip) one run; return its training wall time in seconds."""
     ckpt = run_dir / "checkpoints"
@@ -121,6 +127,11 @@ def train_run(run_dir: Path, overrides: list[str], seed: int) -> float:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 cwd=ROOT,
+            )
+        if proc.returncode in STOPPED_BY:
+            raise RuntimeError(
+                f"training {run_dir} stopped by {STOPPED_BY[proc.returncode]}; the same "
+                "command resumes it from its last checkpoint"
             )
         if proc.returncode != 0:
             raise RuntimeError(f"training {run_dir} failed (exit {proc.returncode}); see train.log")

@@ -418,7 +418,7 @@ def train_command(args: argparse.Namespace) -> int:
     left = [r for r in runs if r.status(root) != "done"]
     print(f"finished {len(runs) - len(left)}/{len(runs)} runs of this chunk")
     for f in failed:
-        print(f"failed: {f}", file=sys.stderr)
+        print(f"not finished: {f}", file=sys.stderr)
     return 1 if failed or left else 0
 
 

@@ -66,3 +66,22 @@ def test_ablate_lists_its_studies(capsys):
     assert _script("ablate").main(["--list"]) == 0
     out = capsys.readouterr().out
     assert "paper_kill_reward: env.kill_reward=200" in out
+
+
+@pytest.mark.parametrize(
+    ("code", "says"),
+    [
+        (143, "stopped by SIGTERM; the same command resumes it"),
+        (130, "stopped by SIGINT"),
+        (1, r"failed \(exit 1\)"),
+    ],
+)
+def test_train_run_tells_a_stopped_run_from_a_failed_one(tmp_path, monkeypatch, code, says):
+    import subprocess
+
+    script = _script("ablate")
+    monkeypatch.setattr(
+        script.subprocess, "run", lambda cmd, **kw: subprocess.CompletedProcess(cmd, code)
+    )
+    with pytest.raises(RuntimeError, match=says):
+        script.train_run(tmp_path / "run", [], seed=0)
