@@ -26,7 +26,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("run2", help="run directory, 'random', 'chaser' or 'scripted'")
     p.add_argument("--rounds", type=int, default=1000, help="rounds in all (default 1000)")
     p.add_argument(
-        "--which", default="final", help="final | best | last | averaged | epNNNNN (a snapshot)"
+        "--which",
+        default="final",
+        help="final | best | last | averaged | policy (published networks) | epNNNNN (a snapshot)",
     )
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--task", default=None, help="task, needed only when both are fixed")

@@ -16,17 +16,18 @@ time; ``joblib``, ``submitit_local`` and ``slurm`` build Hydra multiruns of
 ``scripts/train.py -m hydra/launcher=<x>`` over the runs still to train. The plan (which
 runs, which skipped) is printed first; ``--dry-run`` prints only that (and the commands).
 
-``evaluate`` copies each finished run (final.pt, the episode log gzipped as
-``episodes.jsonl.gz``, the Hydra config) under ``<out>/<task>`` (radius:
+``evaluate`` copies each finished run (the episode log gzipped as ``episodes.jsonl.gz``,
+the Hydra config, and its networks as ``checkpoints/policy.pt``, which is committed: one
+copy of the weights it plays with, ~2 MB) under ``<out>/<task>`` (radius:
 ``<out>/radius/<task>``), plays every run against the fixed opponents and a side-swapped
 round-robin of all runs (cached per face-off, so a cut evaluation resumes), and writes
 ``summary.md``/``summary.json`` and the figures. Then ``python scripts/report.py
 results/reproduction --faceoff-rounds 0`` builds the report from those files alone.
 ``evaluate --cached-only`` writes the same tables from the cached face-offs alone, for runs
 whose checkpoints are gone (the pairs not played are listed); ``evaluate --play-missing``
-first plays the uncached face-offs among the runs whose checkpoints are here (retrained runs
-must match their committed logs), so a study can be finished with only the runs its
-missing pairs need.
+first plays the uncached face-offs among the runs whose checkpoints are here or whose
+``policy.pt`` was published (retrained runs must match their committed logs), so a study
+can be finished with only the runs its missing pairs need.
 
 ``verify`` compares the episode logs of runs trained here with the copies committed under
 ``<out>`` (every field but ``wall_time``): training is bit-for-bit reproducible on one
@@ -478,13 +479,16 @@ def check_retrained(out: Path, done: list[Path]) -> None:
 
 def evaluated_elsewhere(out: Path, done: list[Path]) -> list[str]:
     """The runs ``<variant>/s<seed>`` that an earlier evaluation copied under ``out/runs`` but
-    that are neither among ``done`` nor hold their ``final.pt`` there: checkpoints stay out of
-    git, so on a new machine only the episode logs and face-offs of those runs are present,
-    and a new round-robin without them would replace their results."""
+    that are neither among ``done`` nor hold their networks there (``policy.pt``, or the
+    ``final.pt`` of older copies): copies made before the policies were published have only
+    their episode logs and face-offs on a new machine, and a new round-robin without them
+    would replace their results."""
     here = {(d.parent.name, d.name) for d in done}
     gone = []
     for d in sorted((out / "runs").glob("*/s*")) if (out / "runs").is_dir() else []:
-        if (d.parent.name, d.name) in here or (d / "checkpoints" / "final.pt").is_file():
+        if (d.parent.name, d.name) in here or (d / POLICY).is_file():
+            continue
+        if (d / "checkpoints" / "final.pt").is_file():
             continue
         gone.append(f"{d.parent.name}/{d.name}")
     return gone
@@ -507,20 +511,20 @@ def _gzip_copy(src: Path, dst: Path) -> None:
 
 
 def copy_run(src: Path, dst: Path, keep_committed: bool = False) -> Path:
-    """Copy what evaluation and the report need of a finished run (final.pt ~3 MB, the
-    episode log as ``episodes.jsonl.gz``, the Hydra config); files already copied and not
-    older than their source are kept. A plain ``episodes.jsonl`` left in ``dst`` by an
-    older copy is removed (the readers would prefer it to the ``.gz``). ``keep_committed``:
-    keep an existing log and config copy whatever their age (a retrained run checked equal
-    to it by :func:`check_retrained` differs only in its wall times, and in its config's
-    ``train.resume`` path when it was resumed; the copies are the original's)."""
+    """Copy what the report needs of a finished run (the episode log as
+    ``episodes.jsonl.gz``, the Hydra config; :func:`publish_policy` adds the networks);
+    files already copied and not older than their source are kept. A plain
+    ``episodes.jsonl`` left in ``dst`` by an older copy is removed (the readers would prefer
+    it to the ``.gz``). ``keep_committed``: keep an existing log and config copy whatever
+    their age (a retrained run checked equal to it by :func:`check_retrained` differs only in
+    its wall times, and in its config's ``train.resume`` path when it was resumed; the copies
+    are the original's)."""
     for rel, out in (
-        ("checkpoints/final.pt", "checkpoints/final.pt"),
         ("episodes.jsonl", "episodes.jsonl.gz"),
         (".hydra/config.yaml", ".hydra/config.yaml"),
     ):
         s, d = src / rel, dst / out
-        if keep_committed and not out.endswith(".pt") and d.is_file():
+        if keep_committed and d.is_file():
             continue
         if s.is_file() and (not d.is_file() or d.stat().st_mtime < s.stat().st_mtime):
             d.parent.mkdir(parents=True, exist_ok=True)
@@ -531,6 +535,36 @@ def copy_run(src: Path, dst: Path, keep_committed: bool = False) -> Path:
     if (dst / "episodes.jsonl.gz").is_file():
         (dst / "episodes.jsonl").unlink(missing_ok=True)
     return dst
+
+
+POLICY = Path("checkpoints") / "policy.pt"
+"""Where a run copy keeps its networks (:func:`publish_policy`); committed with the results."""
+
+
+def publish_policy(src: Path, dst: Path, keep_committed: bool = False) -> Path:
+    """Write ``dst/checkpoints/policy.pt``, the networks the finished run ``src`` plays with
+    (``gamfq_trl.evaluation.runs.save_policy``: one copy of the weights, no optimizer or
+    replay state; ~2 MB on the battle tasks), unless one exists that is not older than
+    ``src``'s ``final.pt``. Committed with the results, it lets a later machine play the
+    study's missing face-offs without retraining the run. ``keep_committed``: keep an
+    existing one (a retrained run checked equal plays the same). Returns its path."""
+    from gamfq_trl.evaluation.runs import load_run, save_policy
+
+    final, policy = src / "checkpoints" / "final.pt", dst / POLICY
+    if policy.is_file() and (keep_committed or policy.stat().st_mtime >= final.stat().st_mtime):
+        return policy
+    return save_policy(load_run(src), policy)
+
+
+def published_runs(out: Path, done: list[Path], only: list[str]) -> list[Path]:
+    """The run copies under ``out/runs`` with a published ``policy.pt`` whose runs are not
+    among ``done`` (trained elsewhere): they play from that file."""
+    here = {(d.parent.name, d.name) for d in done}
+    return [
+        c
+        for c in run_copies(out, only)
+        if (c.parent.name, c.name) not in here and (c / POLICY).is_file()
+    ]
 
 
 def _pooled(matches: list[Any], key) -> dict[tuple[str, str], dict[str, int]]:
@@ -816,8 +850,12 @@ def evaluate_command(args: argparse.Namespace) -> int:
         return summarise_cached(args, out, opponents, fixed_rounds)
     root = Path(args.root)
     done, unfinished = collect_finished(root, args.study, args.task, _csv(args.algos))
-    if len(done) < 2:
-        raise InputError(f"{root / args.study / args.task}: {len(done)} finished runs, need >= 2")
+    published = published_runs(out, done, _csv(args.algos))
+    if len(done) + len(published) < 2:
+        raise InputError(
+            f"{root / args.study / args.task}: {len(done)} finished runs and {len(published)} "
+            f"published under {out / 'runs'} (checkpoints/policy.pt), need >= 2"
+        )
     missing = evaluated_elsewhere(out, done)
     if missing and not args.play_missing:
         raise InputError(
@@ -829,15 +867,23 @@ def evaluate_command(args: argparse.Namespace) -> int:
         )
     if args.play_missing:
         check_retrained(out, done)
-    print(f"plan: evaluate {args.study} {args.task}: {len(done)} finished runs -> {out}")
+    print(
+        f"plan: evaluate {args.study} {args.task}: {len(done)} finished runs here, "
+        f"{len(published)} published -> {out}"
+    )
     for d in done:
         print(f"  run  {d.parent.name} {d.name}")
+    for d in published:
+        print(f"  run  {d.parent.name} {d.name} (trained elsewhere: its {POLICY})")
     for d in unfinished:
         print(f"  left out (not finished) {d.parent.name} {d.name}")
     from gamfq_trl.evaluation.tournament import pair_cache_name
 
-    n_pairs = len(done) * (len(done) - 1) // 2
-    labels = [f"{d.parent.name}/{d.name}" for d in done]
+    # one order for the runs here and the published ones: a cached pair's file names its
+    # sides in this order (sorted labels, as the sorted run folders always gave)
+    entries_dirs = sorted([*done, *published], key=lambda d: f"{d.parent.name}/{d.name}")
+    n_pairs = len(entries_dirs) * (len(entries_dirs) - 1) // 2
+    labels = [f"{d.parent.name}/{d.name}" for d in entries_dirs]
     pairs_done = sum(
         _cached_rounds(out / "faceoffs" / pair_cache_name(a, b)) == args.rounds
         for i, a in enumerate(labels)
@@ -848,7 +894,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     )
     print(
         f"  {n_pairs} round-robin pairs x {args.rounds} rounds ({pairs_done} cached), "
-        f"{len(done) * len(opponents)} fixed face-offs x {fixed_rounds} rounds "
+        f"{len(labels) * len(opponents)} fixed face-offs x {fixed_rounds} rounds "
         f"({fixed_done} cached)"
     )
     if args.dry_run:
@@ -865,9 +911,14 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     sides = []
-    for d in done:
-        copy = copy_run(d, out / "runs" / d.parent.name / d.name, keep_committed=args.play_missing)
-        side = load_run(_rel(copy))
+    here = set(done)
+    for d in entries_dirs:
+        copy = d
+        if d in here:
+            copy = out / "runs" / d.parent.name / d.name
+            copy_run(d, copy, keep_committed=args.play_missing)
+            publish_policy(d, copy, keep_committed=args.play_missing)
+        side = load_run(_rel(copy / POLICY))
         side.label = f"{d.parent.name}/{d.name}"
         # Bradley-Terry per variant, bootstrapped over seeds: the algorithm in the main study
         # (or an extra variant folder such as ``gamfq_paper_gate``), (algorithm, R) in radius
@@ -910,7 +961,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         play_round_robin(sides, **rr_opts)
         return summarise_cached(args, out, opponents, fixed_rounds)
     t = round_robin(sides, n_boot=args.n_boot, **rr_opts)
-    md, _ = t.write(out)
+    md, _ = t.write(out, match_dir=out / "faceoffs")
     summary = write_summary(out, args.task, args.study, fixed, t)
     print(f"wrote {md} and {summary}")
     return 0
@@ -967,7 +1018,7 @@ def summarise_cached(
         rule=matches[0].rule,
         n_boot=args.n_boot,
     )
-    md, _ = t.write(out)
+    md, _ = t.write(out, match_dir=out / "faceoffs")
     summary = write_summary(out, args.task, args.study, fixed, t, missing=missing)
     print(f"wrote {md} and {summary}")
     return 0

@@ -28,7 +28,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--runs-dir", default=None, help="also add every run under this folder")
     p.add_argument("--rounds", type=int, default=1000, help="rounds per pair (default 1000)")
     p.add_argument(
-        "--which", default="final", help="final | best | last | averaged | epNNNNN (a snapshot)"
+        "--which",
+        default="final",
+        help="final | best | last | averaged | policy (published networks) | epNNNNN (a snapshot)",
     )
     p.add_argument("--out", default="results/round_robin", help="output folder")
     p.add_argument("--task", default=None, help="task, needed only when all are fixed")
@@ -87,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         progress=not args.no_progress,
         save_dir=out / "faceoffs",
     )
-    md, js = result.write(out)
+    md, js = result.write(out, match_dir=out / "faceoffs")
     print(result.to_markdown())
     print(f"wrote {md} and {js}")
     return 0

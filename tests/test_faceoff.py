@@ -80,6 +80,33 @@ def test_faceoff_between_runs_swaps_sides(runs: dict[str, Path], tmp_path: Path)
     assert len(csv) == 7 and "side1_result" in csv[0]
 
 
+def test_saved_policy_plays_as_the_run(runs: dict[str, Path], tmp_path: Path) -> None:
+    from gamfq_trl.evaluation.runs import save_policy
+
+    run = load_run(runs["gamfq"])
+    published = tmp_path / "published" / "gamfq_s0"
+    path = save_policy(run, published / "checkpoints" / "policy.pt")
+    # no optimizer state and one copy of the weights instead of two (online and target)
+    assert path.stat().st_size < 0.6 * (runs["gamfq"] / "checkpoints" / "final.pt").stat().st_size
+    back = load_run(published)  # a run dir holding only policy.pt loads as its final networks
+    assert back.which == "policy" and back.algo == run.algo and back.config == run.config
+    other = load_run(runs["gamfq"], weights="online" if run.weights == "target" else "target")
+    differs = False
+    for group, agent in run.agents.items():
+        want, got = agent.loss.state_dict(), back.agents[group].loss.state_dict()
+        assert set(got) == set(want)
+        for key, value in want.items():
+            if not key.startswith("target_"):
+                assert torch.equal(got[key], value), key
+        alt = other.agents[group].loss.state_dict()
+        differs |= any(not torch.equal(alt[k], v) for k, v in want.items() if k in alt)
+    assert differs  # the two copies differ: the file holds the ones the run plays with
+    opts = dict(rounds=2, num_envs=1, seed=3, progress=False)
+    assert faceoff(back, "random", **opts).records == faceoff(run, "random", **opts).records
+    with pytest.raises(RunError, match="fixed opponent"):
+        save_policy(load_run("random"), tmp_path / "random.pt")
+
+
 def test_random_vs_scripted() -> None:
     res = faceoff(
         "random",
@@ -222,6 +249,20 @@ def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> Non
     assert "ELO Score1" in text and "GAMFQ-1" in text and "Bradley-Terry" in text
     assert len(json.loads(js.read_text())["matches"]) == 3
     assert len(list((tmp_path / "faceoffs").glob("faceoff_*.json"))) == 3
+    # with the cache named, the matches are references to its files, read back the same
+    from gamfq_trl.evaluation.tournament import load_tournament_json
+
+    full = js.stat().st_size
+    _, js = t.write(tmp_path, stem="rr_refs", match_dir=tmp_path / "faceoffs")
+    refs = json.loads(js.read_text())["matches"]
+    assert all(set(m) == {"side1", "side2", "rounds", "file"} for m in refs)
+    assert js.stat().st_size < full / 2
+    back = load_tournament_json(js)
+    assert [m.records for m in back.matches] == [m.records for m in t.matches]
+    assert back.ratings == json.loads(json.dumps(t.ratings)) and back.entries == t.entries
+    (tmp_path / "faceoffs" / Path(refs[0]["file"]).name).unlink()  # a cache file gone
+    _, js = t.write(tmp_path, stem="rr_refs", match_dir=tmp_path / "faceoffs")
+    assert "records" in json.loads(js.read_text())["matches"][0]  # written out in full again
 
 
 def test_tournament_from_some_of_the_matches(runs: dict[str, Path], tmp_path: Path) -> None:

@@ -140,7 +140,7 @@ def test_copy_run_gzips_the_episode_log_deterministically(tmp_path):
     rep.copy_run(src, dst)
     gz = dst / "episodes.jsonl.gz"
     assert not (dst / "episodes.jsonl").exists() and gz.is_file()
-    assert (dst / "checkpoints" / "final.pt").read_bytes() == b"weights"
+    assert not (dst / "checkpoints").exists()  # the networks: publish_policy, not a copy
     assert read_episode_log(dst) == recs
     assert gzip.decompress(gz.read_bytes()) == (src / "episodes.jsonl").read_bytes()
     first = gz.read_bytes()
@@ -176,7 +176,8 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
         rep.main([*ev, "--rounds", "4", "--root", str(root), "--out", str(out), "--dry-run"]) == 0
     )
     assert "(0 cached)" in capsys.readouterr().out  # other rounds: nothing reusable
-    assert (task / "runs" / "mfq" / "s0" / "checkpoints" / "final.pt").is_file()
+    assert (task / "runs" / "mfq" / "s0" / "checkpoints" / "policy.pt").is_file()
+    assert not (task / "runs" / "mfq" / "s0" / "checkpoints" / "final.pt").exists()
     assert (task / "runs" / "mfq" / "s0" / "episodes.jsonl.gz").is_file()
     assert not (task / "runs" / "mfq" / "s0" / "episodes.jsonl").exists()
     assert len(list((task / "vs_fixed").glob("faceoff_*_vs_*.json"))) == 4
@@ -221,7 +222,7 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert "## Training curves" in md and "## Round-robin (`battle/round_robin.md`)" in md
     # checkpoints gone (a new machine) and one fixed face-off lost: --cached-only rebuilds
     # the tables from what is cached, loads nothing, and names what was not played
-    for ckpt in task.glob("runs/*/s*/checkpoints/final.pt"):
+    for ckpt in task.glob("runs/*/s*/checkpoints/policy.pt"):
         ckpt.unlink()
     (task / "vs_fixed" / "faceoff_mfq_s0_vs_random.json").unlink()
     (task / "summary.json").unlink()
@@ -298,8 +299,12 @@ def test_evaluate_refuses_to_overwrite_runs_whose_checkpoints_are_elsewhere(tmp_
     done = rep.collect_finished(root, "main", "battle", [])[0]
     assert rep.evaluated_elsewhere(out / "battle", done) == ["pomfq/s0"]
     (old / "checkpoints").mkdir()
-    (old / "checkpoints" / "final.pt").write_bytes(b"")  # its checkpoint came back
+    (old / "checkpoints" / "final.pt").write_bytes(b"")  # an older copy with its checkpoint
     assert rep.evaluated_elsewhere(out / "battle", done) == []
+    (old / "checkpoints" / "final.pt").unlink()
+    (old / "checkpoints" / "policy.pt").write_bytes(b"")  # or its published networks
+    assert rep.evaluated_elsewhere(out / "battle", done) == []
+    assert rep.published_runs(out / "battle", done, []) == [old]
 
 
 def _pp_faceoff(side1: str, side2: str, pred_len: int, prey_len: int, path: Path) -> None:
@@ -377,6 +382,9 @@ def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
         for f in ckpt.iterdir():
             f.unlink()
     pair = task / "faceoffs" / "faceoff_mfq_s0__mfq_s1.json"
+    from gamfq_trl.evaluation.faceoff import load_faceoff_json
+
+    first = load_faceoff_json(pair)
     pair.unlink()
     # s1 retrained on the new machine: the same episodes, other wall times, a newer file
     here = root / "main" / "battle" / "mfq" / "s1" / "episodes.jsonl"
@@ -411,3 +419,36 @@ def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
     assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 2
     assert "not the run evaluated before" in capsys.readouterr().err and not pair.exists()
     assert rep.main([*ev, "--root", str(root), "--play-missing", "--cached-only"]) == 2
+    # a machine with no runs at all: the published policies play the missing pair, and play
+    # it as the first evaluation did
+    log.write_bytes(committed)
+    import shutil
+
+    shutil.rmtree(root)
+    capsys.readouterr()
+    assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 0
+    printed = capsys.readouterr().out
+    assert "0 finished runs here, 2 published" in printed and "3 runs, 3 of 3 pairs" in printed
+    assert load_faceoff_json(pair).records == first.records
+
+
+@pytest.mark.parametrize("study,task", [("main", "battle_gathering"), ("radius", "predator_prey")])
+def test_the_study_copies_are_committed_and_the_checkpoints_are_not(study, task):
+    """The radius study's run copies sit one folder deeper than the main study's; a
+    ``.gitignore`` exception that only let the main study's through lost the radius runs'
+    episode logs and configs (found 2026-12-19)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("needs the git checkout")
+    args = rep.parse_args(["evaluate", "--study", study, "--task", task])
+    copy = rep.task_out(args) / "runs" / "gamfq" / "s0"
+
+    def ignored(rel: Path) -> bool:
+        cmd = ["git", "check-ignore", "-q", "--no-index", str(copy / rel)]
+        return subprocess.run(cmd, cwd=ROOT).returncode == 0
+
+    kept = [Path("episodes.jsonl.gz"), Path(".hydra/config.yaml"), rep.POLICY]
+    assert [ignored(rel) for rel in kept] == [False, False, False]
+    assert ignored(Path("checkpoints/final.pt")) and ignored(Path("checkpoints/last.pt"))

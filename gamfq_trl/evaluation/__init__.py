@@ -40,7 +40,7 @@ from .roles import (
     role_table,
     roles_markdown,
 )
-from .runs import LoadedRun, RunError, find_run_dirs, load_run
+from .runs import LoadedRun, RunError, find_run_dirs, load_run, save_policy
 from .stats import (
     ELO_SCALE,
     Outcome,
@@ -72,6 +72,7 @@ __all__ = [
     "load_faceoff_json",
     "load_run",
     "round_robin",
+    "save_policy",
     "spread_trace",
     "team_spread",
     "ELO_SCALE",

@@ -2,7 +2,11 @@
 
 A *run directory* is what ``scripts/train.py`` writes: ``checkpoints/{final,last,best}.pt``
 and ``episodes.jsonl``. Its checkpoint holds the full resolved config, from which the
-agents are rebuilt. ``"random"``, ``"chaser"`` and ``"scripted"`` stand for the fixed opponents of
+agents are rebuilt. :func:`save_policy` writes ``checkpoints/policy.pt``, the networks a run
+plays with and nothing else (one copy of the weights where ``final.pt`` has two, no
+optimizer, RNG or replay state), small enough to publish beside a study's results; a run
+directory holding only it loads as its ``final`` checkpoint. ``"random"``, ``"chaser"`` and
+``"scripted"`` stand for the fixed opponents of
 :mod:`gamfq_trl.evaluation.opponents`.
 
 >>> side = load_run("random")          # doctest: +SKIP
@@ -29,12 +33,13 @@ __all__ = [
     "eval_env_options",
     "find_run_dirs",
     "load_run",
+    "save_policy",
 ]
 
 FIXED_OPPONENTS = OPPONENTS
 """Names accepted in place of a run path."""
-CHECKPOINT_NAMES = ("final", "best", "last", "averaged")
-"""Checkpoint files a run may hold (``checkpoints/<name>.pt``)."""
+CHECKPOINT_NAMES = ("final", "best", "last", "averaged", "policy")
+"""Checkpoint files a run may hold (``checkpoints/<name>.pt``; ``policy``: :func:`save_policy`)."""
 STRUCTURAL_FREE = ("seed", "num_envs", "max_steps", "radius", "view_grid")
 """Env options two runs may differ in and still face each other (see :func:`eval_env_options`)."""
 
@@ -129,6 +134,8 @@ def _resolve_checkpoint(path: Path, which: str) -> Path:
             f"{path}: no checkpoints (expected {ckpt_dir}/{which}.pt written by training)"
         )
     ckpt = ckpt_dir / f"{which}.pt"
+    if which == "final" and not ckpt.is_file() and (ckpt_dir / "policy.pt").is_file():
+        return ckpt_dir / "policy.pt"  # a published run: the final networks' playing weights
     if not ckpt.is_file():
         raise RunError(f"{path}: no checkpoints/{which}.pt (found: {', '.join(found)})")
     return ckpt
@@ -200,6 +207,35 @@ def load_run(path: str | Path, which: str = "final", weights: str | None = None)
         seed=None if seed is None else int(seed),
         weights=weights,
     )
+
+
+def save_policy(run: LoadedRun, path: str | Path) -> Path:
+    """Write the networks ``run`` plays with to ``path``, as a checkpoint for evaluation only.
+
+    Each group's network holds the weights ``run`` plays with (``run.weights``: the online or
+    the target copy) as both its online and its target copy, stored once; the run's config
+    goes with it, the optimizer, RNG, opponent pool and replay state do not. Loaded with
+    :func:`load_run`, it plays exactly as ``run`` does (the same greedy actions, so the same
+    face-offs); it cannot resume training. Written atomically; returns ``path``.
+
+    >>> save_policy(load_run("runs/battle/gamfq/s0"), "gamfq_s0_policy.pt")  # doctest: +SKIP
+    """
+    from gamfq_trl.training.checkpoint import write_atomic
+
+    if run.is_fixed:
+        raise RunError(f"{run.label}: a fixed opponent has no networks to save")
+    groups = {}
+    for group, agent in run.agents.items():
+        state = agent.loss.state_dict()
+        for key in list(state):
+            online = key[len("target_") :]
+            if key.startswith("target_") and online in state:
+                state[key] = state[online]  # the same tensor: torch.save writes it once
+        groups[group] = {"loss": state, "optimizer": None}
+    path = Path(path)
+    source = {"weights": run.weights, "checkpoint": run.which, "label": run.label}
+    write_atomic({"format": 1, "config": run.config, "groups": groups, "policy": source}, path)
+    return path
 
 
 def check_same_task(*sides: LoadedRun, task: str | None = None) -> str:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import json
 import multiprocessing
+import os
 from collections import Counter
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -346,8 +347,23 @@ class Tournament:
             lines.append(f"| {idx[e]} | `{e}` | " + " | ".join(cells) + " |")
         return "\n".join(lines) + "\n"
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able data: tables, and every match with its records."""
+    def to_dict(
+        self, match_dir: str | Path | None = None, base: str | Path = "."
+    ) -> dict[str, Any]:
+        """JSON-able data: tables, and every match with its records. With ``match_dir`` (a
+        round-robin's cache, ``save_dir``), a match cached there is written as a reference
+        (``side1``, ``side2``, ``rounds`` and the cache file's path relative to ``base``)
+        instead of a second copy of its per-round records."""
+        matches = []
+        for m in self.matches:
+            cached = Path(match_dir) / pair_cache_name(m.side1, m.side2) if match_dir else None
+            if cached is not None and cached.is_file():
+                rel = os.path.relpath(cached, base)
+                matches.append(
+                    {"side1": m.side1, "side2": m.side2, "rounds": m.rounds, "file": rel}
+                )
+            else:
+                matches.append(m.to_dict())
         return {
             "task": self.task,
             "rule": self.rule,
@@ -355,26 +371,35 @@ class Tournament:
             "algos": self.algos,
             "paper_elo": self.paper_elo,
             "ratings": self.ratings,
-            "matches": [m.to_dict() for m in self.matches],
+            "matches": matches,
         }
 
-    def write(self, out: str | Path, stem: str = "round_robin") -> tuple[Path, Path]:
-        """Write ``<out>/<stem>.md`` and ``<out>/<stem>.json``; returns both paths."""
+    def write(
+        self, out: str | Path, stem: str = "round_robin", match_dir: str | Path | None = None
+    ) -> tuple[Path, Path]:
+        """Write ``<out>/<stem>.md`` and ``<out>/<stem>.json``; returns both paths.
+        ``match_dir``: the matches cached there are referenced, not repeated
+        (:meth:`to_dict`; :func:`load_tournament_json` reads them back)."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         md, js = out / f"{stem}.md", out / f"{stem}.json"
         md.write_text(self.to_markdown())
-        js.write_text(json.dumps(self.to_dict(), indent=1))
+        js.write_text(json.dumps(self.to_dict(match_dir, base=out), indent=1))
         return md, js
 
 
 def load_tournament_json(path: str | Path) -> Tournament:
-    """Read a JSON written by :meth:`Tournament.write` back."""
-    d = json.loads(Path(path).read_text())
-    from .faceoff import FaceoffResult
-
+    """Read a JSON written by :meth:`Tournament.write` back (matches written as references
+    are read from their cache files, relative to ``path``'s folder)."""
+    path = Path(path)
+    d = json.loads(path.read_text())
     names = set(FaceoffResult.__dataclass_fields__)
-    matches = [FaceoffResult(**{k: v for k, v in m.items() if k in names}) for m in d["matches"]]
+    matches = [
+        load_faceoff_json(path.parent / m["file"])
+        if "file" in m
+        else FaceoffResult(**{k: v for k, v in m.items() if k in names})
+        for m in d["matches"]
+    ]
     return Tournament(
         task=d["task"],
         rule=d["rule"],
