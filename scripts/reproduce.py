@@ -2,6 +2,7 @@
 
     python scripts/reproduce.py train --task battle --seeds 0 1 2 --chunk 1/3 --jobs 2
     python scripts/reproduce.py radius --task battle --seeds 0 1 --chunk 1/2
+    python scripts/reproduce.py publish --task battle     # copy finished runs, play nothing
     python scripts/reproduce.py evaluate --task battle --rounds 200
     python scripts/reproduce.py evaluate --study radius --task battle --rounds 200
 
@@ -28,6 +29,9 @@ whose checkpoints are gone (the pairs not played are listed); ``evaluate --play-
 first plays the uncached face-offs among the runs whose checkpoints are here or whose
 ``policy.pt`` was published (retrained runs must match their committed logs), so a study
 can be finished with only the runs its missing pairs need.
+
+``publish`` copies the finished runs (episode log, config, ``policy.pt``) under ``<out>``
+and plays nothing: commit them at the end of a session, evaluate them in a later one.
 
 ``verify`` compares the episode logs of runs trained here with the copies committed under
 ``<out>`` (every field but ``wall_time``): training is bit-for-bit reproducible on one
@@ -121,7 +125,8 @@ def _csv(text: str) -> list[str]:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """Command-line options (subcommands ``train``, ``radius``, ``evaluate``)."""
+    """Command-line options (subcommands ``train``, ``radius``, ``evaluate``, ``publish``,
+    ``verify``)."""
     p = _Parser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
     for name in ("train", "radius"):
@@ -186,6 +191,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(each retrained run must match its committed episode log), then write the tables "
         "from every cached face-off, as --cached-only does",
     )
+    u = sub.add_parser(
+        "publish",
+        help="copy the finished runs' logs, configs and networks under --out (plays nothing)",
+    )
+    u.add_argument("--task", required=True)
+    u.add_argument("--study", default="main", help="main | radius")
+    u.add_argument("--algos", default="", help="comma-separated variants (default: all found)")
+    u.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
+    u.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
     v = sub.add_parser("verify", help="compare retrained runs' logs with the committed copies")
     v.add_argument("--task", required=True)
     v.add_argument("--study", default="main", help="main | radius")
@@ -1047,6 +1061,33 @@ def compare_episode_logs(
     return len(new), None
 
 
+def publish_command(args: argparse.Namespace) -> int:
+    """``publish``: copy every finished run of ``--task`` (episode log, config) under
+    ``--out`` with its networks (``policy.pt``), playing nothing, so that runs finished at the
+    end of a session can be committed before their machine goes; ``evaluate`` plays them
+    later, on any machine. A run whose copy is already there must be the same training (its
+    log equal to the copy's); the copy is then kept as it is."""
+    out = task_out(args)
+    base = Path(args.root) / args.study / args.task
+    done, unfinished = collect_finished(Path(args.root), args.study, args.task, _csv(args.algos))
+    if not done:
+        raise InputError(f"{base}: no finished runs (checkpoints/final.pt) to publish")
+    check_retrained(out, done)
+    import torch
+
+    torch.set_num_threads(1)
+    for d in done:
+        copy = out / "runs" / d.parent.name / d.name
+        copy_run(d, copy, keep_committed=True)
+        policy = publish_policy(d, copy, keep_committed=True)
+        mb = policy.stat().st_size / 1e6
+        print(f"  published {d.parent.name}/{d.name} -> {_rel(copy)} (policy.pt {mb:.1f} MB)")
+    for d in unfinished:
+        print(f"  left out (not finished) {d.parent.name}/{d.name}")
+    print(f"commit {_rel(out / 'runs')}; `evaluate --task {args.task} --play-missing` plays them")
+    return 0
+
+
 def verify_command(args: argparse.Namespace) -> int:
     """``verify``: exit 0 when every run trained here matches its committed log, else 1."""
     out = task_out(args)
@@ -1081,6 +1122,8 @@ def main(argv: list[str] | None = None) -> int:
             return evaluate_command(args)
         if args.cmd == "verify":
             return verify_command(args)
+        if args.cmd == "publish":
+            return publish_command(args)
         return train_command(args)
     except (InputError, ValueError, FileNotFoundError) as err:  # RunError is a ValueError
         print(f"error: {err}", file=sys.stderr)

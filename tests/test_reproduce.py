@@ -99,6 +99,8 @@ def test_plan_statuses_and_hydra_commands(tmp_path):
         ["train", "--task", "battle", "--no-such-flag"],
         ["evaluate", "--task", "battle", "--cached-only", "--out", "/nonexistent"],
         ["verify", "--task", "nope"],
+        ["publish", "--task", "nope"],
+        ["publish", "--task", "battle", "--study", "nope"],
         ["verify", "--task", "battle_gathering", "--study", "radius"],
         ["verify", "--task", "battle", "--out", "/nonexistent"],  # no copies to compare with
     ],
@@ -452,3 +454,24 @@ def test_the_study_copies_are_committed_and_the_checkpoints_are_not(study, task)
     kept = [Path("episodes.jsonl.gz"), Path(".hydra/config.yaml"), rep.POLICY]
     assert [ignored(rel) for rel in kept] == [False, False, False]
     assert ignored(Path("checkpoints/final.pt")) and ignored(Path("checkpoints/last.pt"))
+
+
+def test_publish_copies_finished_runs_without_playing(tmp_path, capsys):
+    root, out = tmp_path / "runs", tmp_path / "results"
+    pub = ["publish", "--task", "battle", "--root", str(root), "--out", str(out)]
+    assert rep.main(pub) == 2 and "no finished runs" in capsys.readouterr().err
+    argv = ["train", "--task", "battle", "--algos", "mfq", "--seeds", "0"]
+    argv += ["--episodes", "1", "--root", str(root), "--extra", *TINY_EXTRA]
+    assert rep.main(argv) == 0
+    assert rep.main(pub) == 0
+    assert "published mfq/s0" in capsys.readouterr().out
+    copy = out / "battle" / "runs" / "mfq" / "s0"
+    files = [copy / "episodes.jsonl.gz", copy / ".hydra" / "config.yaml", copy / rep.POLICY]
+    assert all(f.is_file() for f in files)
+    assert not (out / "battle" / "faceoffs").exists() and not (out / "battle" / "vs_fixed").exists()
+    stamps = [f.stat().st_mtime_ns for f in files]
+    assert rep.main(pub) == 0  # published already: kept as it is
+    assert [f.stat().st_mtime_ns for f in files] == stamps
+    with gzip.open(files[0], "wt") as f:  # another training under the same name
+        f.write(json.dumps({"episode": 1, "length": 3}) + "\n")
+    assert rep.main(pub) == 2 and "not the run evaluated before" in capsys.readouterr().err
