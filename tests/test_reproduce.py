@@ -222,6 +222,7 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     assert _script("report").main([str(out), "--faceoff-rounds", "0"]) == 0
     md = (out / "report.md").read_text()
     assert "## Training curves" in md and "## Round-robin (`battle/round_robin.md`)" in md
+    assert "## Study summary (`battle/summary.md`)" in md and "### Against the fixed" in md
     # checkpoints gone (a new machine) and one fixed face-off lost: --cached-only rebuilds
     # the tables from what is cached, loads nothing, and names what was not played
     for ckpt in task.glob("runs/*/s*/checkpoints/policy.pt"):

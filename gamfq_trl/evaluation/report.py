@@ -5,7 +5,8 @@ writes one Markdown file with: a table of the runs, training curves per task (te
 per episode, averaged over seeds, with a least-squares line per algorithm), face-off bars
 from any face-off JSONs found in the folder (optionally playing a quick face-off of each
 run against ``random``/``chaser``/``scripted`` first), a radius ablation figure when runs of a task
-differ in ``env.radius``, and the round-robin tables found in the folder.
+differ in ``env.radius``, and the study summaries (``summary.md`` of ``scripts/reproduce.py
+evaluate``) and round-robin tables found in the folder.
 """
 
 from __future__ import annotations
@@ -358,6 +359,10 @@ def build_report(
                 f"| {r['label']} | {r['radius']} | {r['mean']:.3f} | {r['err']:.3f} | {r['n']} |"
             )
         lines += ["", f"![radius ablation]({p.name})", ""]
+    for md in sorted(root.rglob("summary.md")):  # a study's tables (reproduce.py evaluate)
+        text = re.sub(r"\A# .*\n", "", md.read_text())  # its title: the section names the file
+        body = re.sub(r"^(#+) ", r"#\1 ", text, flags=re.M)
+        lines += ["", f"## Study summary (`{md.relative_to(root)}`)", "", body]
     for md in sorted(root.rglob("round_robin.md")):
         body = re.sub(r"^(#+) ", r"#\1 ", md.read_text(), flags=re.M)
         lines += ["", f"## Round-robin (`{md.relative_to(root)}`)", "", body]
