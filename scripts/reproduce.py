@@ -432,6 +432,12 @@ def train_command(args: argparse.Namespace) -> int:
         prune_finished(runs, root)
     left = [r for r in runs if r.status(root) != "done"]
     print(f"finished {len(runs) - len(left)}/{len(runs)} runs of this chunk")
+    if len(left) < len(runs):  # checkpoints stay on this machine: keep the runs in git
+        study = "radius" if args.cmd == "radius" else "main"
+        print(
+            f"keep them past this machine: python scripts/reproduce.py publish --task "
+            f"{args.task} --study {study} --root {_rel(root)}, then commit results/"
+        )
     for f in failed:
         print(f"not finished: {f}", file=sys.stderr)
     return 1 if failed or left else 0

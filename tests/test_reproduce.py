@@ -160,6 +160,9 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     argv = ["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0"]
     argv += ["--episodes", "2", "--root", str(root), "--extra", *TINY_EXTRA]
     assert rep.main(argv) == 0
+    assert "python scripts/reproduce.py publish --task battle --study main" in (
+        capsys.readouterr().out
+    )
     final = root / "main" / "battle" / "gamfq" / "s0" / "checkpoints" / "final.pt"
     assert not (final.parent / "last.pt").exists()  # pruned: finished runs need no buffers
     stamp = final.stat().st_mtime_ns
