@@ -87,7 +87,15 @@ def test_saved_policy_plays_as_the_run(runs: dict[str, Path], tmp_path: Path) ->
     published = tmp_path / "published" / "gamfq_s0"
     path = save_policy(run, published / "checkpoints" / "policy.pt")
     # no optimizer state and one copy of the weights instead of two (online and target)
-    assert path.stat().st_size < 0.6 * (runs["gamfq"] / "checkpoints" / "final.pt").stat().st_size
+    assert path.stat().st_size < 0.4 * (runs["gamfq"] / "checkpoints" / "final.pt").stat().st_size
+    saved = {g: v["loss"] for g, v in torch.load(path, weights_only=False)["groups"].items()}
+    red, blue = (run.agents[g].loss.state_dict() for g in ("red", "blue"))
+    assert all(torch.equal(red[k], blue[k]) for k in red)  # battle: the teams share a network
+    assert all(
+        saved["red"][k].untyped_storage().data_ptr()
+        == saved["blue"][k].untyped_storage().data_ptr()
+        for k in saved["red"]
+    )
     back = load_run(published)  # a run dir holding only policy.pt loads as its final networks
     assert back.which == "policy" and back.algo == run.algo and back.config == run.config
     other = load_run(runs["gamfq"], weights="online" if run.weights == "target" else "target")

@@ -213,7 +213,8 @@ def save_policy(run: LoadedRun, path: str | Path) -> Path:
     """Write the networks ``run`` plays with to ``path``, as a checkpoint for evaluation only.
 
     Each group's network holds the weights ``run`` plays with (``run.weights``: the online or
-    the target copy) as both its online and its target copy, stored once; the run's config
+    the target copy) as both its online and its target copy, stored once (and once for all
+    the groups that play the same network, as the battle teams do); the run's config
     goes with it, the optimizer, RNG, opponent pool and replay state do not. Loaded with
     :func:`load_run`, it plays exactly as ``run`` does (the same greedy actions, so the same
     face-offs); it cannot resume training. Written atomically; returns ``path``.
@@ -224,13 +225,21 @@ def save_policy(run: LoadedRun, path: str | Path) -> Path:
 
     if run.is_fixed:
         raise RunError(f"{run.label}: a fixed opponent has no networks to save")
-    groups = {}
+    groups: dict[str, dict[str, Any]] = {}
     for group, agent in run.agents.items():
         state = agent.loss.state_dict()
         for key in list(state):
             online = key[len("target_") :]
             if key.startswith("target_") and online in state:
                 state[key] = state[online]  # the same tensor: torch.save writes it once
+        # groups that play one shared network (loaded as equal copies) share their tensors
+        for other in groups.values():
+            seen = other["loss"]
+            if seen.keys() == state.keys() and all(
+                seen[k].shape == v.shape and torch.equal(seen[k], v) for k, v in state.items()
+            ):
+                state = seen
+                break
         groups[group] = {"loss": state, "optimizer": None}
     path = Path(path)
     source = {"weights": run.weights, "checkpoint": run.which, "label": run.label}
