@@ -191,21 +191,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(each retrained run must match its committed episode log), then write the tables "
         "from every cached face-off, as --cached-only does",
     )
-    u = sub.add_parser(
-        "publish",
-        help="copy the finished runs' logs, configs and networks under --out (plays nothing)",
-    )
-    u.add_argument("--task", required=True)
-    u.add_argument("--study", default="main", help="main | radius")
-    u.add_argument("--algos", default="", help="comma-separated variants (default: all found)")
-    u.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
-    u.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
-    v = sub.add_parser("verify", help="compare retrained runs' logs with the committed copies")
-    v.add_argument("--task", required=True)
-    v.add_argument("--study", default="main", help="main | radius")
-    v.add_argument("--algos", default="", help="comma-separated variants (default: all found)")
-    v.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
-    v.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
+    for name, help_ in (
+        (
+            "publish",
+            "copy the finished runs' logs, configs and networks under --out (plays nothing)",
+        ),
+        ("verify", "compare retrained runs' logs with the committed copies"),
+    ):
+        c = sub.add_parser(name, help=help_)
+        c.add_argument("--task", required=True)
+        c.add_argument("--study", default="main", help="main | radius")
+        c.add_argument("--algos", default="", help="comma-separated variants (default: all found)")
+        c.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
+        c.add_argument("--out", default=str(ROOT / "results" / "reproduction"))
     return p.parse_args(argv)
 
 
@@ -506,9 +504,8 @@ def evaluated_elsewhere(out: Path, done: list[Path]) -> list[str]:
     here = {(d.parent.name, d.name) for d in done}
     gone = []
     for d in sorted((out / "runs").glob("*/s*")) if (out / "runs").is_dir() else []:
-        if (d.parent.name, d.name) in here or (d / POLICY).is_file():
-            continue
-        if (d / "checkpoints" / "final.pt").is_file():
+        networks = (d / POLICY).is_file() or (d / "checkpoints" / "final.pt").is_file()
+        if (d.parent.name, d.name) in here or networks:
             continue
         gone.append(f"{d.parent.name}/{d.name}")
     return gone
