@@ -9,7 +9,9 @@
 ``train`` trains every (algorithm, seed) of a task at the default schedule, ``radius`` every
 (algorithm, R, seed) of the radius ablation. Runs live in ``<root>/<study>/<task>/<variant>/
 s<seed>`` (default root ``runs/reproduction``; variant ``gamfq`` or ``gamfq_r4``): a run with
-``checkpoints/final.pt`` is skipped, one with only ``last.pt`` resumes (``train.resume``).
+``checkpoints/final.pt`` is skipped, one with only ``last.pt`` resumes (``train.resume``),
+and one with neither whose copy under ``--out`` holds ``policy.pt`` (published from another
+machine) is skipped too.
 ``--chunk i/n`` keeps the i-th of n contiguous slices of the full run list (seed-major, so
 ``--seeds 0 1 2 --chunk 1/3`` is seed 0 of every algorithm) and is the same on every rerun.
 ``--launcher local`` (default) trains through ``scripts/ablate.py``'s runner, ``--jobs`` at a
@@ -106,12 +108,23 @@ class Run:
         radius = [] if self.radius is None else [f"env.radius={self.radius}"]
         return [f"env={self.task}", f"algo={self.algo}", *radius, *extra]
 
-    def status(self, root: Path) -> str:
-        """``done`` (final.pt), ``resume`` (last.pt only) or ``train`` (nothing yet)."""
+    def copy_dir(self, out: Path) -> Path:
+        """Where ``publish``/``evaluate`` put the run's copy under ``out`` (``--out``)."""
+        task = self.task if self.study == "main" else f"radius/{self.task}"
+        return out / task / "runs" / self.variant / f"s{self.seed}"
+
+    def status(self, root: Path, out: Path | None = None) -> str:
+        """``done`` (final.pt), ``resume`` (last.pt only), ``published`` (nothing here, but
+        its copy under ``out`` holds the networks, ``policy.pt``: trained on another machine)
+        or ``train`` (nothing yet)."""
         ckpt = self.dir(root) / "checkpoints"
         if (ckpt / "final.pt").is_file():
             return "done"
-        return "resume" if (ckpt / "last.pt").is_file() else "train"
+        if (ckpt / "last.pt").is_file():
+            return "resume"
+        if out is not None and (self.copy_dir(out) / POLICY).is_file():
+            return "published"
+        return "train"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -148,6 +161,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         s.add_argument("--jobs", type=int, default=2, help="runs trained at once (default 2)")
         s.add_argument("--launcher", default="local", help=f"one of {', '.join(LAUNCHERS)}")
         s.add_argument("--root", default=str(ROOT / "runs" / "reproduction"))
+        s.add_argument(
+            "--out",
+            default=str(ROOT / "results" / "reproduction"),
+            help="the study's results: runs published there (policy.pt) are skipped",
+        )
         s.add_argument("--extra", nargs="*", default=[], help="overrides added to every run")
         s.add_argument("--dry-run", action="store_true", help="print the plan only")
         s.add_argument(
@@ -300,23 +318,39 @@ def link_main_study_twins(runs: list[Run], root: Path, dry_run: bool) -> None:
             r.dir(root).symlink_to(os.path.relpath(twin.dir(root), r.dir(root).parent))
 
 
-def print_plan(runs: list[Run], root: Path, header: str) -> dict[str, list[Run]]:
-    """Print one line per run (done / resume / train) and return the runs by status."""
-    by: dict[str, list[Run]] = {"done": [], "resume": [], "train": []}
+def print_plan(
+    runs: list[Run], root: Path, header: str, out: Path | None = None
+) -> dict[str, list[Run]]:
+    """Print one line per run (done / published / resume / train) and return the runs by
+    status; runs published under ``out`` are skipped like finished ones."""
+    by: dict[str, list[Run]] = {"done": [], "published": [], "resume": [], "train": []}
     print(header)
     for r in runs:
-        st = r.status(root)
+        st = r.status(root, out)
         by[st].append(r)
-        note = {"done": "skip (finished)", "resume": "resume", "train": "train"}[st]
-        print(f"  {note:16s} {r.task} {r.variant} seed {r.seed}  {r.dir(root)}")
+        note = {
+            "done": "skip (finished)",
+            "published": "skip (published)",
+            "resume": "resume",
+            "train": "train",
+        }[st]
+        where = r.copy_dir(out) if st == "published" else r.dir(root)
+        print(f"  {note:16s} {r.task} {r.variant} seed {r.seed}  {where}")
+    published = f" + {len(by['published'])} published" if by["published"] else ""
     print(
-        f"  {len(by['done'])} finished (skipped), {len(by['resume'])} to resume, {len(by['train'])} to train"
+        f"  {len(by['done'])} finished{published} (skipped), {len(by['resume'])} to resume, "
+        f"{len(by['train'])} to train"
     )
     return by
 
 
 def hydra_commands(
-    runs: list[Run], root: Path, launcher: str, jobs: int, extra: list[str]
+    runs: list[Run],
+    root: Path,
+    launcher: str,
+    jobs: int,
+    extra: list[str],
+    out: Path | None = None,
 ) -> list[list[str]]:
     """Hydra multiruns (``scripts/train.py -m hydra/launcher=<x>``) that train ``runs``.
 
@@ -324,11 +358,11 @@ def hydra_commands(
     seeds); each run to resume gets its own one-job sweep with ``train.resume``. Every job
     writes to ``Run.dir`` (``hydra.sweep.dir``/``subdir``). ``--jobs`` becomes joblib's
     ``n_jobs`` and SLURM's ``array_parallelism``; ``submitit_local`` (no such limit) gets
-    sweeps of at most ``jobs`` runs.
+    sweeps of at most ``jobs`` runs. Runs published under ``out`` are left out.
     """
     seeds_of: dict[tuple, list[int]] = defaultdict(list)
     for r in runs:
-        if r.status(root) == "train":
+        if r.status(root, out) == "train":
             seeds_of[(r.study, r.task, r.algo, r.radius)].append(r.seed)
     # (study, task, seeds) -> algo -> radii, then radii -> algos: a full algo x R x seed
     # product (the usual case) is one sweep
@@ -396,15 +430,17 @@ def train_command(args: argparse.Namespace) -> int:
     extra = run_extra(args)
     check_overrides(runs, extra)
     link_main_study_twins(runs, root, args.dry_run)
+    out = Path(args.out)
     by = print_plan(
         runs,
         root,
         f"plan: {runs[0].study if runs else args.cmd} study, "
         f"task {args.task}, chunk {args.chunk}: {len(runs)} runs",
+        out,
     )
     todo = by["resume"] + by["train"]
     if args.launcher != "local":
-        cmds = hydra_commands(runs, root, args.launcher, args.jobs, extra)
+        cmds = hydra_commands(runs, root, args.launcher, args.jobs, extra, out)
         for c in cmds:
             print("  $ " + shlex.join(["python", *c[1:]]))
     if args.dry_run or not todo:
@@ -428,7 +464,7 @@ def train_command(args: argparse.Namespace) -> int:
                 failed.append(f"exit != 0: {' '.join(c[1:])}")
     if not args.keep_last:
         prune_finished(runs, root)
-    left = [r for r in runs if r.status(root) != "done"]
+    left = [r for r in runs if r.status(root, out) not in ("done", "published")]
     print(f"finished {len(runs) - len(left)}/{len(runs)} runs of this chunk")
     if len(left) < len(runs):  # checkpoints stay on this machine: keep the runs in git
         study = "radius" if args.cmd == "radius" else "main"

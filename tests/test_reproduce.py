@@ -158,7 +158,7 @@ def test_copy_run_gzips_the_episode_log_deterministically(tmp_path):
 def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
     root, out = tmp_path / "runs", tmp_path / "results"
     argv = ["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0"]
-    argv += ["--episodes", "2", "--root", str(root), "--extra", *TINY_EXTRA]
+    argv += ["--episodes", "2", "--root", str(root), "--out", str(out), "--extra", *TINY_EXTRA]
     assert rep.main(argv) == 0
     assert "python scripts/reproduce.py publish --task battle --study main" in (
         capsys.readouterr().out
@@ -249,7 +249,8 @@ def test_train_skip_evaluate_report_end_to_end(tmp_path, capsys):
 @pytest.mark.slow
 def test_submitit_local_launcher_trains_then_skips(tmp_path, capsys):
     argv = ["train", "--task", "battle", "--algos", "mfq", "--seeds", "0", "1", "--episodes", "2"]
-    argv += ["--launcher", "submitit_local", "--root", str(tmp_path), "--extra", *TINY_EXTRA]
+    argv += ["--launcher", "submitit_local", "--root", str(tmp_path)]
+    argv += ["--out", str(tmp_path / "results"), "--extra", *TINY_EXTRA]
     assert rep.main(argv) == 0
     runs = [tmp_path / "main" / "battle" / "mfq" / f"s{s}" for s in (0, 1)]
     assert all((r / "checkpoints" / "final.pt").is_file() for r in runs)
@@ -465,7 +466,7 @@ def test_publish_copies_finished_runs_without_playing(tmp_path, capsys):
     pub = ["publish", "--task", "battle", "--root", str(root), "--out", str(out)]
     assert rep.main(pub) == 2 and "no finished runs" in capsys.readouterr().err
     argv = ["train", "--task", "battle", "--algos", "mfq", "--seeds", "0"]
-    argv += ["--episodes", "1", "--root", str(root), "--extra", *TINY_EXTRA]
+    argv += ["--episodes", "1", "--root", str(root), "--out", str(out), "--extra", *TINY_EXTRA]
     assert rep.main(argv) == 0
     assert rep.main(pub) == 0
     assert "published mfq/s0" in capsys.readouterr().out
@@ -479,3 +480,31 @@ def test_publish_copies_finished_runs_without_playing(tmp_path, capsys):
     with gzip.open(files[0], "wt") as f:  # another training under the same name
         f.write(json.dumps({"episode": 1, "length": 3}) + "\n")
     assert rep.main(pub) == 2 and "not the run evaluated before" in capsys.readouterr().err
+
+
+def test_train_skips_runs_published_from_another_machine(tmp_path, capsys):
+    """A run whose checkpoints are gone (new machine) but whose copy under --out holds
+    policy.pt is not retrained; without the copy it would be."""
+    root, out = tmp_path / "runs", tmp_path / "results"
+    runs = _plan(["train", "--task", "battle", "--algos", "gamfq,mfq", "--seeds", "0", "1"])
+    published = runs[1]  # mfq s0
+    policy = published.copy_dir(out) / rep.POLICY
+    assert policy == out / "battle" / "runs" / "mfq" / "s0" / "checkpoints" / "policy.pt"
+    assert published.status(root, out) == "train"
+    policy.parent.mkdir(parents=True)
+    policy.write_bytes(b"")
+    assert published.status(root, out) == "published" and published.status(root) == "train"
+    by = rep.print_plan(runs, root, "plan", out)
+    assert by["published"] == [published] and len(by["train"]) == 3
+    assert "skip (published)" in capsys.readouterr().out
+    cmds = [" ".join(c) for c in rep.hydra_commands(runs, root, "joblib", 2, [], out)]
+    assert [c.split(" env=battle ")[1].split(" logger=")[0] for c in cmds] == [
+        "algo=gamfq seed=0,1",
+        "algo=mfq seed=1",  # mfq s0 left out
+    ]
+    assert rep.hydra_commands([published], root, "joblib", 2, [], out) == []
+    _fake(published, root, "last.pt")  # a cut retraining here resumes
+    assert published.status(root, out) == "resume"
+    argv = ["train", "--task", "battle", "--algos", "mfq", "--seeds", "0", "--dry-run"]
+    assert rep.main([*argv, "--root", str(tmp_path / "other"), "--out", str(out)]) == 0
+    assert "0 finished + 1 published (skipped), 0 to resume, 0 to train" in capsys.readouterr().out
