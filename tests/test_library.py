@@ -231,7 +231,9 @@ def test_gamfq_on_stock_magent2_with_torchrl_collector():
     env.close()
     assert len(history) == 6 and all(math.isfinite(v) for v in history)
     for g, loss in losses.items():
-        change = sum(float((p - q).abs().sum()) for p, q in zip(loss.parameters(), before[g]))
+        change = sum(
+            float((p.detach() - q).abs().sum()) for p, q in zip(loss.parameters(), before[g])
+        )
         assert change > 0, g
 
 
