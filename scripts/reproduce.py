@@ -110,8 +110,7 @@ class Run:
 
     def copy_dir(self, out: Path) -> Path:
         """Where ``publish``/``evaluate`` put the run's copy under ``out`` (``--out``)."""
-        task = self.task if self.study == "main" else f"radius/{self.task}"
-        return out / task / "runs" / self.variant / f"s{self.seed}"
+        return study_out(out, self.study, self.task) / "runs" / self.variant / f"s{self.seed}"
 
     def status(self, root: Path, out: Path | None = None) -> str:
         """``done`` (final.pt), ``resume`` (last.pt only), ``published`` (nothing here, but
@@ -876,6 +875,12 @@ def run_copies(out: Path, only: list[str]) -> list[Path]:
     return [d for d in found if not only or d.parent.name in only]
 
 
+def study_out(out: Path, study: str, task: str) -> Path:
+    """The results folder of one study's task under ``out``: ``out/<task>`` for the main
+    study, ``out/radius/<task>`` for the radius ablation."""
+    return out / task if study == "main" else out / "radius" / task
+
+
 def task_out(args: argparse.Namespace) -> Path:
     """The results folder of ``--study``/``--task`` under ``--out``, both checked."""
     if args.study not in ("main", "radius"):
@@ -883,7 +888,7 @@ def task_out(args: argparse.Namespace) -> Path:
     tasks = RADIUS_TASKS if args.study == "radius" else TASKS
     if args.task not in tasks:
         raise InputError(f"--task {args.task!r}; allowed: {', '.join(tasks)}")
-    return Path(args.out) / (args.task if args.study == "main" else f"radius/{args.task}")
+    return study_out(Path(args.out), args.study, args.task)
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
