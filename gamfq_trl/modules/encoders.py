@@ -49,6 +49,7 @@ class _ObservationNet(nn.Module):
         self.proj = nn.Sequential(nn.Linear(out, hidden), nn.ReLU())
 
     def forward(self, obs: torch.Tensor, view: torch.Tensor | None = None) -> torch.Tensor:
+        """The feature MLP of ``obs``, joined with the view-grid branch when it is on."""
         x = self.mlp(obs)
         if self.conv is not None:
             assert view is not None
@@ -104,6 +105,7 @@ class _MessageNet(nn.Sequential):
         self.detach_input = detach_input
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The MLP of ``x`` (detached first when ``detach_input``)."""
         return super().forward(x.detach() if self.detach_input else x)
 
 

@@ -29,6 +29,8 @@ class _GATLayer(nn.Module):
     def forward(
         self, message: torch.Tensor, index: torch.Tensor, mask: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eq. 14: each agent's attention-weighted own and neighbour messages, and the
+        head-averaged weights ``[*B, n, K+1]`` (own slot first, 0 at masked slots)."""
         wm = self.proj(message)  # [*B, n, H]
         lead = wm.shape[:-1]
         hidden = wm.shape[-1]

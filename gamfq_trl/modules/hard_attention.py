@@ -125,6 +125,8 @@ class _HardAttentionNet(nn.Module):
         return torch.addmv(bias_diff, hidden, last.weight[1] - last.weight[0])
 
     def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Per neighbour slot: the hard gate, the keep-minus-drop logit and (score-function
+        estimator) the gate's log-probability; 0 at slots without a real neighbour."""
         # the pair features: the feature tensors concatenated, then neighbour index and mask
         *features, index, mask = tensors
         feature = features[0] if len(features) == 1 else torch.cat(features, dim=-1)

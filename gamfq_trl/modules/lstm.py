@@ -28,6 +28,8 @@ class _LSTMCellNet(nn.Module):
     def forward(
         self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One LSTM-cell step over any leading dims: ``(h_next, h_next, c_next)`` (the output is
+        the hidden state)."""
         lead = x.shape[:-1]
         h1, c1 = self.cell(
             x.reshape(-1, x.shape[-1]), (h.reshape(-1, h.shape[-1]), c.reshape(-1, c.shape[-1]))

@@ -49,6 +49,8 @@ class _MeanActionNet(nn.Module):
         self.gated = gated
 
     def forward(self, *tensors: torch.Tensor) -> torch.Tensor:
+        """``[*B, n, A]`` mean of the previous actions of each agent's kept neighbours, from
+        the action pools, ``neighbor_index``, ``neighbor_mask`` (and the gate when gated)."""
         pool = torch.cat(tensors[: self.n_pool_keys], dim=-2)
         index, mask = tensors[self.n_pool_keys], tensors[self.n_pool_keys + 1]
         weight = mask.to(pool.dtype)
@@ -120,6 +122,7 @@ class _RandomGateNet(nn.Module):
         self.p = p
 
     def forward(self, mask: torch.Tensor) -> torch.Tensor:
+        """A float gate, 1 on each real slot of ``mask`` with probability ``p``, else 0."""
         keep = torch.rand(mask.shape, device=mask.device) < self.p
         return (keep & mask).float()
 
@@ -154,6 +157,7 @@ class _DirichletNet(nn.Module):
         self.prior = prior
 
     def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The Dirichlet-sampled mean action and the updated per-agent action counts."""
         pool = torch.cat(tensors[: self.n_pool_keys], dim=-2)
         index, mask, counts = tensors[self.n_pool_keys : self.n_pool_keys + 3]
         neigh = gather_neighbors(pool, index) * mask.unsqueeze(-1).to(pool.dtype)

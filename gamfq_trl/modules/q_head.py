@@ -29,6 +29,7 @@ class _QNet(nn.Module):
         )
 
     def forward(self, state: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+        """Q values ``[*B, n, A]`` of the state joined with ``rest`` (the mean action)."""
         if self.detach_state:
             state = state.detach()
         return self.net(state, *rest)  # MLP concatenates several inputs on the last dim
