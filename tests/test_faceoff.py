@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import shutil
@@ -131,6 +132,11 @@ def test_random_vs_scripted() -> None:
     assert s["side2_attack_accuracy"] > s["side1_attack_accuracy"]
     assert s["side2_reach_use"] == 1.0  # scripted attacks whenever an enemy is in reach
     assert "attack accuracy" in res.format_summary()
+    # long labels widen the table instead of being cut (a cut "gamfq_random_gate" read "mfq...")
+    long = dataclasses.replace(res, side1="gamfq_random_gate/seed0/s0_and_then_some")
+    table = long.format_summary().splitlines()
+    assert long.side1 in table[2]
+    assert len({len(line) for line in table[1:-2]}) == 1, table  # the columns stay aligned
 
 
 def test_chaser_attacks_only_edge_adjacent_enemies(tmp_path: Path) -> None:

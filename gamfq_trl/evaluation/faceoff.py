@@ -166,26 +166,35 @@ class FaceoffResult:
         return path
 
     def format_summary(self) -> str:
-        """A small plain-text table of :meth:`summary`."""
+        """A small plain-text table of :meth:`summary`; the columns widen to fit the sides'
+        labels (a label is never cut: ``gamfq_random_gate/...`` cut to 24 characters read as
+        another algorithm)."""
         s = self.summary()
         rule = f" (predator-prey rule: {self.rule})" if self.rule else ""
-        lines = [
-            f"task {self.task}{rule}, {s['rounds']} rounds, sides swapped halfway",
-            f"{'':10s} {'side 1':>24s} {'side 2':>24s}",
-            f"{'who':10s} {self.side1[-24:]:>24s} {self.side2[-24:]:>24s}",
-            f"{'wins':10s} {s['wins']:>24d} {s['losses']:>24d}",
-            f"{'draws':10s} {s['draws']:>24d} {s['draws']:>24d}",
-            f"{'reward':10s} {s['side1_mean_reward']:>24.2f} {s['side2_mean_reward']:>24.2f}",
-            f"{'survivors':10s} {s['side1_mean_survivors']:>24.2f} "
-            f"{s['side2_mean_survivors']:>24.2f}",
+        rows: list[tuple[str, str, str]] = [
+            ("", "side 1", "side 2"),
+            ("who", self.side1, self.side2),
+            ("wins", str(s["wins"]), str(s["losses"])),
+            ("draws", str(s["draws"]), str(s["draws"])),
+            ("reward", f"{s['side1_mean_reward']:.2f}", f"{s['side2_mean_reward']:.2f}"),
+            (
+                "survivors",
+                f"{s['side1_mean_survivors']:.2f}",
+                f"{s['side2_mean_survivors']:.2f}",
+            ),
             *(
-                f"{key.replace('_', ' '):10s} {_rate(s[f'side1_{key}']):>24s} "
-                f"{_rate(s[f'side2_{key}']):>24s}"
+                (key.replace("_", " "), _rate(s[f"side1_{key}"]), _rate(s[f"side2_{key}"]))
                 for key in ATTACK_KEYS
             ),
-            f"side 1 win rate {s['win_rate']:.3f} (95% Wilson CI {s['win_low']:.3f}"
-            f"-{s['win_high']:.3f}); mean round length {s['mean_length']:.1f}",
         ]
+        w0 = max(len(r[0]) for r in rows)
+        w = max(24, *(len(r[1]) for r in rows), *(len(r[2]) for r in rows))
+        lines = [f"task {self.task}{rule}, {s['rounds']} rounds, sides swapped halfway"]
+        lines += [f"{a:{w0}s} {b:>{w}s} {c:>{w}s}" for a, b, c in rows]
+        lines.append(
+            f"side 1 win rate {s['win_rate']:.3f} (95% Wilson CI {s['win_low']:.3f}"
+            f"-{s['win_high']:.3f}); mean round length {s['mean_length']:.1f}"
+        )
         h1, h2 = s["half1"], s["half2"]
         if h1["n"] and h2["n"]:
             lines.append(
