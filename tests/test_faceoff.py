@@ -366,6 +366,26 @@ def test_report_markdown_and_pngs(runs: dict[str, Path], tmp_path: Path) -> None
         assert f"]({name})" in md
 
 
+def test_report_embeds_study_summaries_with_their_own_figures(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    """A study's summary.md names its figures beside it; embedded in the report one folder
+    up, the links must point there, not at the report's own files of the same name."""
+    import re
+
+    folder = tmp_path / "study"
+    shutil.copytree(runs["gamfq"].parent, folder / "runs")
+    sub = folder / "radius" / "battle"
+    sub.mkdir(parents=True)
+    (sub / "faceoff_bars.png").write_bytes(b"png")
+    (sub / "summary.md").write_text("# t\n\n![faceoff_bars](faceoff_bars.png)\n")
+    assert _script("report").main([str(folder), "--faceoff-rounds", "2", "--num-envs", "1"]) == 0
+    md = (folder / "report.md").read_text()
+    assert "![faceoff_bars](radius/battle/faceoff_bars.png)" in md
+    for target in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):  # every image link resolves
+        assert (folder / target).is_file(), target
+
+
 def test_report_reads_run_copies_without_checkpoints(runs: dict[str, Path], tmp_path: Path) -> None:
     """results/reproduction keeps no .pt files in git: the report then reads each run's Hydra
     config and episode log (plain, or gzipped as ``scripts/reproduce.py evaluate`` copies it)."""

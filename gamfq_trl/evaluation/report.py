@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 from collections import defaultdict
 from pathlib import Path
@@ -26,7 +27,7 @@ from .roles import role_records
 from .runs import FIXED_OPPONENTS, find_run_dirs
 from .stats import wilson_interval
 
-__all__ = ["RunInfo", "build_report", "collect_runs", "final_reward"]
+__all__ = ["RunInfo", "build_report", "collect_runs", "final_reward", "rebase_links"]
 
 BATTLE = ("battle", "battle_gathering", "multibattle")
 
@@ -267,6 +268,30 @@ def _distinct_runs(runs: list[RunInfo]) -> list[RunInfo]:
     return out
 
 
+_LINK = re.compile(r"(!?\[[^\]]*\]\()([^)\s]+)(\))")
+
+
+def rebase_links(text: str, src_dir: Path, out_dir: Path) -> str:
+    """``text`` (Markdown written in ``src_dir``) with its relative link and image targets
+    rewritten relative to ``out_dir``, where it is embedded: a study's ``summary.md`` names
+    its figures beside it (``faceoff_bars.png``), which from the report's folder is another
+    file, or none. URLs, absolute paths and ``#anchors`` are kept.
+
+    Example:
+        >>> rebase_links("![bars](bars.png)", Path("out/radius/battle"), Path("out"))
+        '![bars](radius/battle/bars.png)'
+    """
+
+    def fix(m: re.Match[str]) -> str:
+        target = m.group(2)
+        if re.match(r"^([a-z][a-z0-9+.-]*:|/|#)", target, flags=re.I):
+            return m.group(0)
+        new = os.path.relpath(Path(src_dir).resolve() / target, Path(out_dir).resolve())
+        return f"{m.group(1)}{Path(new).as_posix()}{m.group(3)}"
+
+    return _LINK.sub(fix, text)
+
+
 def build_report(
     root: str | Path,
     out: str | Path | None = None,
@@ -362,9 +387,11 @@ def build_report(
     for md in sorted(root.rglob("summary.md")):  # a study's tables (reproduce.py evaluate)
         text = re.sub(r"\A# .*\n", "", md.read_text())  # its title: the section names the file
         body = re.sub(r"^(#+) ", r"#\1 ", text, flags=re.M)
+        body = rebase_links(body, md.parent, out_dir)
         lines += ["", f"## Study summary (`{md.relative_to(root)}`)", "", body]
     for md in sorted(root.rglob("round_robin.md")):
         body = re.sub(r"^(#+) ", r"#\1 ", md.read_text(), flags=re.M)
+        body = rebase_links(body, md.parent, out_dir)
         lines += ["", f"## Round-robin (`{md.relative_to(root)}`)", "", body]
     out.write_text("\n".join(lines) + "\n")
     return out
