@@ -927,7 +927,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         check_retrained(out, done)
     print(
         f"plan: evaluate {args.study} {args.task}: {len(done)} finished runs here, "
-        f"{len(published)} published -> {out}"
+        f"{len(published)} more published from elsewhere -> {out}"
     )
     for d in done:
         print(f"  run  {d.parent.name} {d.name}")
