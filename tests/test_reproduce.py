@@ -435,7 +435,10 @@ def test_play_missing_plays_only_what_the_cache_lacks(tmp_path, capsys):
     capsys.readouterr()
     assert rep.main([*ev, "--root", str(root), "--play-missing"]) == 0
     printed = capsys.readouterr().out
-    assert "0 finished runs here, 2 published" in printed and "3 runs, 3 of 3 pairs" in printed
+    assert (
+        "0 finished runs here, 2 more published from elsewhere" in printed
+        and "3 runs, 3 of 3 pairs" in printed
+    )
     assert load_faceoff_json(pair).records == first.records
 
 
