@@ -542,3 +542,26 @@ def test_q_gap_script_reads_a_run_and_refuses_bad_input(runs, capsys) -> None:
     assert q_gap.main(["no/such/run"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error: no/such/run: no such run directory")
+
+
+def test_seed_bootstrap_ignores_replicates_where_an_algorithm_has_no_games() -> None:
+    from gamfq_trl.evaluation.tournament import seed_bootstrap_ratings
+
+    # A partial round-robin: pomfq's only run played only g1. A replicate that draws g0
+    # twice leaves pomfq without games; it must not rate pomfq at the table's centre.
+    matches = [
+        _match("g0", "b0", "gamfq", "mfq", 10),
+        _match("g1", "b0", "gamfq", "mfq", 10),
+        _match("p0", "g1", "pomfq", "gamfq", 20),
+    ]
+    rows = {r["name"]: r for r in seed_bootstrap_ratings(matches, n_boot=200)}
+    pomfq = rows["pomfq"]
+    assert 100 < pomfq["replicates"] < 200  # about 3/4 of the replicates draw g1
+    assert rows["gamfq"]["replicates"] == rows["mfq"]["replicates"] == 200
+    assert pomfq["rating"] > 1200
+    # Every replicate that rates pomfq draws p0 and g1 with the same results: no spread.
+    assert pomfq["low"] == pytest.approx(pomfq["rating"], abs=60.0)
+    assert pomfq["low"] <= pomfq["rating"] <= pomfq["high"]
+    # An algorithm without rounds against another algorithm gets no row.
+    alone = [*matches, _match("i0", "i1", "iql", "iql", 10)]
+    assert "iql" not in {r["name"] for r in seed_bootstrap_ratings(alone, n_boot=20)}

@@ -155,10 +155,14 @@ def seed_bootstrap_ratings(
     were drawn ``k1`` and ``k2`` times counts ``k1 * k2`` times; rounds between runs of the
     same algorithm are left out, as in the pooled table). A fixed opponent is one "seed".
     With one run per algorithm the interval collapses to the point: more seeds are needed
-    before it says anything.
+    before it says anything. In a partial round-robin a replicate can leave an algorithm
+    without games (its drawn runs played none of the others' drawn runs): such a replicate
+    is fitted on the algorithms it holds, re-centred on their point ratings, and says nothing
+    about the missing one (``replicates`` counts the replicates that rated an algorithm).
 
     Returns rows ``name``, ``rating``, ``low``, ``high``, ``seeds`` (runs of the algorithm),
-    best first; ``[]`` with fewer than two algorithms.
+    ``replicates``, best first; ``[]`` with fewer than two algorithms. An algorithm with no
+    rounds against another algorithm has no row.
     """
     runs_of: dict[str, list[str]] = {}
     for m in matches:
@@ -175,33 +179,52 @@ def seed_bootstrap_ratings(
         if m.algo1 != m.algo2
     ]
 
-    def fit(drawn: Counter) -> dict[str, float]:
+    def fit(drawn: Counter) -> tuple[dict[str, float], list[set[str]]]:
         results: list[tuple[str, str, str]] = []
         for r1, r2, rounds in per_match:
             results += rounds * (drawn[r1] * drawn[r2])
-        return bradley_terry(algos, results)
+        # Only algorithms with games in this replicate are fitted: one without games would
+        # sit at the table's centre and pull the percentiles towards it (a partial
+        # round-robin leaves such holes).
+        played = sorted({a for x, y, _ in results for a in (x, y)}, key=algos.index)
+        groups: list[set[str]] = []  # connected by games: only gaps within one are identified
+        for x, y in {(x, y) for x, y, _ in results}:
+            joined = [g for g in groups if x in g or y in g]
+            groups = [g for g in groups if g not in joined] + [set().union({x, y}, *joined)]
+        return (bradley_terry(played, results) if len(played) >= 2 else {}), groups
 
-    point = fit(Counter(r for runs in runs_of.values() for r in runs))
+    point, _ = fit(Counter(r for runs in runs_of.values() for r in runs))
     rng = np.random.default_rng(seed)
-    samples = np.empty((n_boot, len(algos)))
+    samples = np.full((n_boot, len(algos)), np.nan)
     for b in range(n_boot):
         drawn: Counter = Counter()
         for runs in runs_of.values():
             drawn.update(runs[i] for i in rng.integers(0, len(runs), size=len(runs)))
-        r = fit(drawn)
-        samples[b] = [r[a] for a in algos]
-    lows = np.percentile(samples, 100.0 * (1.0 - level) / 2.0, axis=0)
-    highs = np.percentile(samples, 100.0 * (1.0 + level) / 2.0, axis=0)
-    rows = [
-        {
-            "name": a,
-            "rating": point[a],
-            "low": float(lows[i]),
-            "high": float(highs[i]),
-            "seeds": len(runs_of[a]),
-        }
-        for i, a in enumerate(algos)
-    ]
+        r, groups = fit(drawn)
+        # Centre each connected group of the replicate on its point ratings, so that a
+        # replicate missing an algorithm (or split in two) does not shift the others.
+        for g in groups:
+            shift = np.mean([point[a] for a in g]) - np.mean([r[a] for a in g])
+            for a in g:
+                samples[b, algos.index(a)] = r[a] + shift
+    seen = (~np.isnan(samples)).sum(axis=0)
+    rows = []
+    for i, a in enumerate(algos):
+        if a not in point:  # no rounds against another algorithm at all
+            continue
+        col = samples[~np.isnan(samples[:, i]), i]
+        qs = (100.0 * (1.0 - level) / 2.0, 100.0 * (1.0 + level) / 2.0)
+        low, high = np.percentile(col, qs) if col.size else (np.nan, np.nan)
+        rows.append(
+            {
+                "name": a,
+                "rating": point[a],
+                "low": float(low),
+                "high": float(high),
+                "seeds": len(runs_of[a]),
+                "replicates": int(seen[i]),
+            }
+        )
     return sorted(rows, key=lambda r: -r["rating"])
 
 
@@ -323,15 +346,17 @@ class Tournament:
                 "### Bradley-Terry Elo per algorithm, bootstrap 95% interval over training seeds",
                 "",
                 "Each replicate redraws every algorithm's runs with replacement; with one run "
-                "the interval is a point.",
+                "the interval is a point. A replicate whose drawn runs of an algorithm played "
+                "none of the other drawn runs says nothing about it ('rated in': replicates "
+                "that did).",
                 "",
-                "| rank | name | Elo | 95% interval over seeds | seeds |",
-                "|---:|---|---:|---|---:|",
+                "| rank | name | Elo | 95% interval over seeds | seeds | rated in |",
+                "|---:|---|---:|---|---:|---:|",
             ]
             for i, r in enumerate(self.ratings["algo_seeds"], 1):
                 lines.append(
                     f"| {i} | {display(r['name'])} | {r['rating']:.0f} | {r['low']:.0f} .. "
-                    f"{r['high']:.0f} | {r['seeds']} |"
+                    f"{r['high']:.0f} | {r['seeds']} | {r.get('replicates', '-')} |"
                 )
         wm = self.win_matrix()
         idx = {e: i + 1 for i, e in enumerate(self.entries)}
