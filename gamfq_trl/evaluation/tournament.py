@@ -174,24 +174,26 @@ def seed_bootstrap_ratings(
     if len(algos) < 2:
         return []
     per_match = [
-        (m.side1, m.side2, [(m.algo1, m.algo2, o) for o in m.outcomes()])
+        (m.side1, m.side2, m.algo1, m.algo2, [(m.algo1, m.algo2, o) for o in m.outcomes()])
         for m in matches
         if m.algo1 != m.algo2
     ]
 
     def fit(drawn: Counter) -> tuple[dict[str, float], list[set[str]]]:
+        """Ratings of the algorithms with games among the drawn runs, and their groups
+        connected by games (only gaps within a group are identified)."""
         results: list[tuple[str, str, str]] = []
-        for r1, r2, rounds in per_match:
+        groups: list[set[str]] = []
+        for r1, r2, a1, a2, rounds in per_match:
+            if not rounds or not drawn[r1] * drawn[r2]:
+                continue
             results += rounds * (drawn[r1] * drawn[r2])
-        # Only algorithms with games in this replicate are fitted: one without games would
-        # sit at the table's centre and pull the percentiles towards it (a partial
-        # round-robin leaves such holes).
-        played = sorted({a for x, y, _ in results for a in (x, y)}, key=algos.index)
-        groups: list[set[str]] = []  # connected by games: only gaps within one are identified
-        for x, y in {(x, y) for x, y, _ in results}:
-            joined = [g for g in groups if x in g or y in g]
-            groups = [g for g in groups if g not in joined] + [set().union({x, y}, *joined)]
-        return (bradley_terry(played, results) if len(played) >= 2 else {}), groups
+            joined = [g for g in groups if a1 in g or a2 in g]
+            groups = [g for g in groups if g not in joined] + [set().union({a1, a2}, *joined)]
+        # An algorithm without games would sit at the table's centre and pull the
+        # percentiles towards it (a partial round-robin leaves such holes): leave it out.
+        played = sorted(set().union(*groups), key=algos.index)
+        return (bradley_terry(played, results) if played else {}), groups
 
     point, _ = fit(Counter(r for runs in runs_of.values() for r in runs))
     rng = np.random.default_rng(seed)
