@@ -318,6 +318,38 @@ def test_round_robin_that_gains_an_entry_replays_only_the_new_pairs(
     assert all("scripted" in pair for pair in played[1:])
 
 
+def test_round_robin_takes_a_pair_another_process_cached_meanwhile(
+    runs: dict[str, Path], tmp_path: Path, monkeypatch
+) -> None:
+    """Two `evaluate` processes on one cache: a pair the other one finished after this one
+    drew up its list is read from the cache, not played again."""
+    import gamfq_trl.evaluation.tournament as tournament
+
+    entries = [runs["gamfq"], runs["mfq"], "scripted"]
+    opts = dict(rounds=2, num_envs=1, n_boot=5, progress=False)
+    full = round_robin(entries, save_dir=tmp_path / "other", **opts)
+    last = (
+        tmp_path
+        / "other"
+        / tournament.pair_cache_name(full.matches[2].side1, full.matches[2].side2)
+    )
+    assert last.is_file()
+    played = []
+    real = tournament.faceoff
+
+    def other_process_finishes_the_last_pair(a, b, **kw):
+        played.append((a.label, b.label))
+        shutil.copy(last, tmp_path / "fo" / last.name)
+        return real(a, b, **kw)
+
+    (tmp_path / "fo").mkdir()
+    monkeypatch.setattr(tournament, "faceoff", other_process_finishes_the_last_pair)
+    t = round_robin(entries, save_dir=tmp_path / "fo", **opts)
+    assert played == [(m.side1, m.side2) for m in full.matches[:2]]
+    assert [m.to_dict() for m in t.matches] == [m.to_dict() for m in full.matches]
+    assert not list((tmp_path / "fo").glob(".*.tmp"))  # written whole, then renamed
+
+
 def test_play_round_robin_plays_the_pairs_round_robin_rates(
     runs: dict[str, Path], tmp_path: Path, monkeypatch
 ) -> None:

@@ -26,6 +26,7 @@ import csv
 import dataclasses
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -148,10 +149,14 @@ class FaceoffResult:
         return d
 
     def to_json(self, path: str | Path) -> Path:
-        """Write :meth:`to_dict` as JSON (parents created); returns the path."""
+        """Write :meth:`to_dict` as JSON (parents created); returns the path. The file appears
+        whole or not at all (written beside it, then renamed), so a process reading a shared
+        face-off cache never sees half of one."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=1, default=_jsonable))
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1, default=_jsonable))
+        os.replace(tmp, path)
         return path
 
     def to_csv(self, path: str | Path) -> Path:
