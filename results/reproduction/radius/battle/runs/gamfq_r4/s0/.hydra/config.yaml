@@ -1,0 +1,80 @@
+env:
+  task: battle
+  map_size: 28
+  radius: 4
+  max_steps: 500
+  max_neighbors: 20
+  seed: null
+  num_envs: 1
+  neighborhood: team
+  view_grid: ${algo.view_grid}
+  minimap: true
+  n_red: 25
+  n_blue: 25
+  agent_size: 1
+  kill_reward: 5.0
+  step_reward: -0.005
+  dead_penalty: -0.1
+  attack_penalty: -0.1
+  attack_opponent_reward: 0.2
+algo:
+  hidden: 128
+  recurrent: false
+  view_grid: true
+  view_encoder: mlp
+  lr: 0.0005
+  lr_end: 5.0e-05
+  gamma: 0.95
+  tau: 0.005
+  loss_function: smooth_l1
+  target: double
+  temperature_start: 0.0
+  temperature_end: 0.0
+  epsilon_start: 1.0
+  epsilon_end: 0.05
+  grad_clip: 10.0
+  reward_scale: null
+  gat_hidden: 64
+  gat_heads: 4
+  gumbel_tau: 1.0
+  gate: score_budget
+  gate_budget: 0.1
+  gate_budget_coef: 0.1
+  gate_score_coef: 1.0
+  gate_warmup: 0.0
+  share_next_mean_action: false
+  name: gamfq
+logger:
+  backend: none
+seed: 0
+device: cpu
+train:
+  episodes: 400
+  steps_per_batch: 100
+  batch_size: 32
+  replay_ratio: 2.0
+  buffer_size: 3200
+  warmup_steps: 200
+  exploration_episodes: 30
+  checkpoint_every: 50
+  resume: null
+  init_from: null
+  checkpoint_buffer: true
+  threads: 1
+  eval_every: 0
+  eval_rounds: 20
+  eval_opponents:
+  - random
+  - chaser
+  - scripted
+  eval_num_envs: 10
+  opponent_pool: 0
+  pool_every: 20
+  pool_probability: 0.5
+  shared_network: null
+  joint_acting: false
+  n_step: 1
+  team_reward: 0.0
+  eval_weights: target
+  average_last: 0
+  snapshot_every: 50
