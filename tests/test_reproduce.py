@@ -118,7 +118,9 @@ def test_bad_input_is_one_line_and_exit_2(argv, tmp_path, capsys):
 
 def test_dry_run_prints_the_plan_and_touches_nothing(tmp_path, capsys):
     argv = ["radius", "--task", "battle", "--seeds", "0", "--launcher", "slurm", "--dry-run"]
-    assert rep.main([*argv, "--root", str(tmp_path)]) == 0
+    # an empty --out: the repository's own published runs would be skipped
+    out_dir = tmp_path / "results"
+    assert rep.main([*argv, "--root", str(tmp_path / "runs"), "--out", str(out_dir)]) == 0
     out = capsys.readouterr().out
     assert "8 to train" in out and "train.py -m hydra/launcher=slurm" in out
     assert list(tmp_path.iterdir()) == []
