@@ -548,10 +548,11 @@ def play_round_robin(
             bar.set_postfix_str(f"{sides[i].label} v {sides[j].label}")
             bar.update()
     for i, j in todo:
-        if cached[(i, j)] is None:
-            # another process on the same cache (a second `evaluate` on the other core) may
-            # have played this pair since the list was drawn up: look again before playing
-            cached[(i, j)] = _cached_match(save_dir, sides[i].label, sides[j].label, rounds)
+        if cached[(i, j)] is not None:  # played by the worker processes above
+            continue
+        # another process on the same cache (a second `evaluate` on the other core) may have
+        # played this pair since the list was drawn up: look again before playing
+        cached[(i, j)] = _cached_match(save_dir, sides[i].label, sides[j].label, rounds)
         if cached[(i, j)] is not None:
             bar.update()
             continue
