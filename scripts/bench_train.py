@@ -7,6 +7,7 @@ averaging (MFQ), measured side by side in one run.
     python scripts/bench_train.py --num-envs 4      # acting on 4 worlds per step (env.num_envs)
     python scripts/bench_train.py --joint-acting    # both teams in one pass (train.joint_acting)
     python scripts/bench_train.py --algos pomfq,pomfq:resample_mean_action=true  # any algos
+    python scripts/bench_train.py --floor           # + what the matrix products alone cost
 
 
 For each algorithm it times (1) acting: world steps/s of env + both groups' policies, and
@@ -23,17 +24,27 @@ its old resampling loss).
 ``--scale`` adds larger battles (:data:`SCALE_POINTS`, fewer steps and updates per timing):
 agent-steps/s of acting (world steps x alive agents of both teams) and agent-samples/s of
 training for both pipelines, and the cost per agent-step relative to 25 v 25.
+
+``--floor`` asks how far implementation work can take the projection: it records every
+matrix product (``mm``, ``addmm``, ``bmm``, convolutions) of one acting step and of one
+mini-batch update (forward and backward) of each pipeline, replays each at its shape on this
+CPU, and prints their time beside the measured one and the 2000-episode projection they
+alone would give. That is a floor for any rewrite that keeps the networks, the batch and the
+schedule: only fewer or smaller products (another schedule, another network) go below it.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictSequential
+from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.envs import Compose, TransformedEnv
 
 from gamfq_trl.algorithms import build_agent
@@ -144,6 +155,108 @@ def time_update(p: dict, batch_size: int, updates: int) -> float:
     return total
 
 
+MATRIX_OPS = {
+    torch.ops.aten.mm.default,
+    torch.ops.aten.addmm.default,
+    torch.ops.aten.bmm.default,
+    torch.ops.aten.baddbmm.default,
+    torch.ops.aten.convolution.default,
+    torch.ops.aten.convolution_backward.default,
+}
+"""The ops :func:`record_matrix_ops` keeps: the dense products the networks are made of."""
+
+
+class _MatrixOpRecorder(TorchDispatchMode):
+    """Counts every :data:`MATRIX_OPS` call with its argument shapes (a dispatch mode sees
+    the backward's products too: the autograd engine runs CPU work on the calling thread)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: Counter = Counter()
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in MATRIX_OPS:
+            self.calls[(func, _signature(args))] += 1
+        return func(*args, **(kwargs or {}))
+
+
+def _signature(args) -> tuple:
+    """Hashable stand-in for ``args``: tensors as (shape, dtype), the rest as they are."""
+    out = []
+    for a in args:
+        if isinstance(a, torch.Tensor):
+            out.append(("T", tuple(a.shape), a.dtype))
+        elif isinstance(a, (list, tuple)):
+            out.append(tuple(a))
+        else:
+            out.append(a)
+    return tuple(out)
+
+
+def _materialise(sig: tuple) -> list:
+    """Arguments of one recorded call: random tensors of the recorded shapes."""
+    args = []
+    for a in sig:
+        if isinstance(a, tuple) and a[:1] == ("T",):
+            args.append(torch.randn(a[1], dtype=a[2]))
+        elif isinstance(a, tuple):
+            args.append(list(a))
+        else:
+            args.append(a)
+    return args
+
+
+def record_matrix_ops(fn: Callable[[], object]) -> Counter:
+    """The :data:`MATRIX_OPS` calls of ``fn()``: ``{(op, signature): count}``."""
+    with _MatrixOpRecorder() as rec:
+        fn()
+    return rec.calls
+
+
+def replay_seconds(calls: Counter, repeats: int = 5) -> float:
+    """Seconds the recorded products take when run alone at their shapes (each call timed
+    ``repeats`` times, best kept, times its count): what a rewrite that fused everything
+    else away would still spend."""
+    total = 0.0
+    for (op, sig), count in calls.items():
+        args = _materialise(sig)
+        op(*args)  # warm-up
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            op(*args)
+            best = min(best, time.perf_counter() - t0)
+        total += best * count
+    return total
+
+
+def matrix_floor(p: dict, batch_size: int) -> dict[str, float]:
+    """Replayed seconds of the matrix products of one acting step (env excluded) and of one
+    mini-batch update of every group (forward + backward, as :func:`time_update`)."""
+    env, policy = p["env"], p["policy"]
+    td = p["data"][..., -1]["next"].exclude("reward", "done", "terminated", "truncated")
+
+    def act() -> None:
+        with torch.no_grad():
+            policy(td.clone())
+
+    flat = p["data"].reshape(-1)
+    update_calls: Counter = Counter()
+    for agent in p["agents"].values():
+        sample = flat[:batch_size].select(*agent.loss.in_keys, strict=False)
+
+        def update(agent=agent, sample=sample) -> None:
+            loss_sum(agent.loss(sample)).backward()
+            agent.optimizer.zero_grad()
+
+        update_calls += record_matrix_ops(update)
+    del env
+    return {
+        "acting_matrix_s": replay_seconds(record_matrix_ops(act)),
+        "update_matrix_s": replay_seconds(update_calls),
+    }
+
+
 def measure(
     task: str,
     steps: int,
@@ -153,6 +266,7 @@ def measure(
     env_overrides: dict | None = None,
     algos: tuple[str, ...] = DEFAULT_ALGOS,
     joint_acting: bool = False,
+    floor: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Acting and update timings of ``algos`` (default GAMFQ and MFQ; :func:`algo_overrides`
     specs), interleaved, best of ``repeats``: ``acting_steps_s`` (world steps/s),
@@ -177,6 +291,8 @@ def measure(
             "update_s": update[a],
             "agents": alive,
         }
+        if floor:
+            res[a].update(matrix_floor(pipes[a], batch_size))
     return res
 
 
@@ -209,6 +325,12 @@ def main() -> None:
         action="store_true",
         help="act for both groups of a shared network in one policy pass (train.joint_acting=true)",
     )
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="also replay the matrix products alone: the projection no rewrite of the same "
+        "networks and schedule can beat",
+    )
     args = parser.parse_args()
     if args.num_envs < 1:
         parser.error(f"--num-envs {args.num_envs} must be >= 1")
@@ -221,7 +343,15 @@ def main() -> None:
     envs = {"num_envs": args.num_envs} if args.num_envs > 1 else None
     joint = args.joint_acting
     base = measure(
-        args.task, args.steps, args.updates, args.batch_size, args.repeats, envs, algos, joint
+        args.task,
+        args.steps,
+        args.updates,
+        args.batch_size,
+        args.repeats,
+        envs,
+        algos,
+        joint,
+        floor=args.floor,
     )
     res = {}
     for a, m in base.items():
@@ -252,8 +382,40 @@ def main() -> None:
     for length in (500, 100):
         hours = 2000 * res["gamfq"][f"episode_s_L{length}"] / 3600
         print(f"2000-episode GAMFQ self-play, all episodes L={length}: {hours:.2f} h projected")
+    if args.floor:
+        print_floor(base, args)
     if args.scale and args.task == "battle":
         print_scale(base, args)
+
+
+def print_floor(base: dict, args: argparse.Namespace) -> None:
+    """The ``--floor`` table: measured acting / update times beside their matrix products
+    alone, and the 2000-episode L = 500 projection of each."""
+    print("\nmatrix products alone (replayed at their shapes) against the measured times")
+    print(f"{'':32s}{'gamfq':>12s}{'mfq':>12s}")
+    rows = {}
+    for a in ("gamfq", "mfq"):
+        m = base[a]
+        n_updates = args.replay_ratio * 500 / args.batch_size  # mini-batches of all groups
+        rows[a] = {
+            "act": 1e3 / m["acting_steps_s"],
+            "act_mm": 1e3 * m["acting_matrix_s"] / max(1, args.num_envs),
+            "upd": 1e3 * m["update_s"],
+            "upd_mm": 1e3 * m["update_matrix_s"],
+        }
+        ep = 500 * rows[a]["act_mm"] / 1e3 + n_updates * m["update_matrix_s"]
+        rows[a]["floor_h"] = 2000 * ep / 3600
+        rows[a]["share"] = m["update_matrix_s"] / m["update_s"]
+    for label, key, fmt in (
+        ("acting ms per world step", "act", ".2f"),
+        ("  of which matrix products", "act_mm", ".2f"),
+        ("update ms (all groups)", "upd", ".1f"),
+        ("  of which matrix products", "upd_mm", ".1f"),
+        ("  matrix share of the update", "share", ".2f"),
+        ("2000 episodes L=500, products h", "floor_h", ".2f"),
+    ):
+        g, m = rows["gamfq"][key], rows["mfq"][key]
+        print(f"{label:32s}{g:12{fmt}}{m:12{fmt}}")
 
 
 def print_columns(res: dict, base: dict, rows: list[tuple[str, str]]) -> None:

@@ -51,7 +51,7 @@ def test_algos_side_by_side_with_options(bench, monkeypatch, capsys):
     tiny = {"map_size": 16, "n_red": 3, "n_blue": 3}
     res = bench.measure("battle", 4, 1, 8, 1, tiny, algos=("pomfq", old))
     assert set(res) == {"pomfq", old} and all(m["update_s"] > 0 for m in res.values())
-    monkeypatch.setattr(bench, "measure", lambda *a: res)
+    monkeypatch.setattr(bench, "measure", lambda *a, **k: res)
     monkeypatch.setattr("sys.argv", ["bench_train.py", "--algos", f"pomfq,{old}"])
     bench.main()
     out = capsys.readouterr().out.splitlines()
@@ -67,3 +67,30 @@ def test_bench_builds_the_env_training_builds(bench):
     assert cfg.env.minimap
     assert p["env"].base_env.task.minimap
     assert p["data"]["red", "view"].shape[-3] == 7
+
+
+def test_matrix_op_recorder_sees_forward_and_backward_products(bench):
+    lin = torch.nn.Linear(3, 4)
+    x = torch.randn(5, 3, requires_grad=True)
+    calls = bench.record_matrix_ops(lambda: lin(x).sum().backward())
+    ops = {op for op, _ in calls}
+    # forward: addmm; backward: one mm for the input's gradient, one for the weight's
+    assert torch.ops.aten.addmm.default in ops
+    assert sum(n for (op, _), n in calls.items() if op is torch.ops.aten.mm.default) == 2
+    assert all("relu" not in str(op) for op in ops)
+    assert bench.replay_seconds(calls, repeats=1) > 0
+
+
+def test_floor_replays_less_than_the_measured_update(bench, monkeypatch, capsys):
+    tiny = {"map_size": 16, "n_red": 3, "n_blue": 3}
+    res = bench.measure("battle", 4, 2, 8, 1, tiny, floor=True)
+    for m in res.values():
+        assert 0 < m["update_matrix_s"] < m["update_s"]
+        assert m["acting_matrix_s"] > 0
+    monkeypatch.setattr(bench, "measure", lambda *a, **k: res)
+    monkeypatch.setattr("sys.argv", ["bench_train.py", "--floor", "--batch-size", "8"])
+    bench.main()
+    out = capsys.readouterr().out
+    assert "matrix products alone" in out
+    share = next(line for line in out.splitlines() if "matrix share" in line).split()[-2:]
+    assert all(0 < float(v) < 1 for v in share)
