@@ -16,7 +16,8 @@ round (on our predator-prey they do so in ~14 steps).
 
 Face-off win rates say little on this task (prey cannot attack, so predators never die and
 the side-swapped rate caps at 0.5; README "Evaluation"). Prints means with 95% intervals
-(normal approximation over rounds) and writes ``<RUN>/pp_compare_<opponent>.json``.
+(normal approximation over rounds) and writes ``<RUN>/pp_compare_<opponent>.json``
+(``..._<which>`` for ``--which`` other than ``final``, then ``_h<T>`` with ``--horizon``).
 """
 
 from __future__ import annotations
@@ -144,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         v = out[key]
         print(f"{key:28s} {v['mean']:.3f} (95% {v['low']:.3f}-{v['high']:.3f}, n={v['n']})")
     suffix = "" if args.horizon is None else f"_h{args.horizon}"
+    if args.which != "final":  # a snapshot's figures do not overwrite the final networks'
+        suffix = f"_{args.which}{suffix}"
     path = Path(args.run) / f"pp_compare_{args.opponent}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")

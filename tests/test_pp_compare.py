@@ -59,3 +59,11 @@ def test_horizon_ends_every_round_within_it_for_both_predator_teams(tmp_path, ca
     # the fixed predators' figures pool both halves of the fixed-vs-fixed face-off
     assert out["caught_by_fixed_predators"]["n"] == 4
     assert "steps_our_predators" in capsys.readouterr().out
+
+
+def test_a_snapshots_figures_go_to_their_own_file(tmp_path):
+    run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
+    assert pp.main([str(run), "--rounds", "2", "--horizon", "2", "--which", "last"]) == 0
+    out = json.loads((run / "pp_compare_scripted_last_h2.json").read_text())
+    assert out["which"] == "last" and out["horizon"] == 2
+    assert not (run / "pp_compare_scripted_h2.json").exists()
