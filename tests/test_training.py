@@ -247,6 +247,27 @@ def test_view_grid_encoder_trains_and_needs_the_env_view(tmp_path):
         train(cfg, tmp_path / "bad")
 
 
+def test_view_hidden_sets_the_view_layer_width_and_defaults_to_twice_hidden():
+    from gamfq_trl.algorithms import build_agent
+    from gamfq_trl.envs import make_env
+    from gamfq_trl.training.train import algo_options
+
+    env = make_env(task="battle", map_size=16, n_red=3, n_blue=3, view_grid=True)
+    cells = env.observation_spec["red", "view"].shape[-3:].numel()
+    widths = {}
+    for extra in ([], ["algo.view_hidden=24"]):
+        cfg = compose_config([*TINY, "algo=mfq", "algo.hidden=16", *extra])
+        agent = build_agent("mfq", env, "red", algo_options(cfg))
+        view_layers = [
+            m
+            for m in agent.policy.modules()
+            if isinstance(m, torch.nn.Linear) and m.in_features == cells
+        ]
+        assert len(view_layers) == 1
+        widths[bool(extra)] = view_layers[0].out_features
+    assert widths == {False: 32, True: 24}
+
+
 def test_snapshots_are_small_and_loadable_by_name(tmp_path):
     from gamfq_trl.evaluation.runs import RunError, load_run
 
@@ -277,6 +298,7 @@ BAD_OVERRIDES = {
     "algo.hidden=0": r"algo\.hidden=0 is not allowed",
     "algo.gumbel_tau=0": r"algo\.gumbel_tau=0\.0.* must all be > 0",
     "algo.tau=0": r"algo\.tau=0\.0 is not allowed",
+    "algo.view_hidden=0": r"algo\.view_hidden=0 is not allowed",
     "algo.gat_heads=0": r"algo\.gat_heads=0 must all be > 0",
     "env.kill_reward=nan": r"kill_reward=nan is not allowed; expected a finite number",
     "env.n_red=100000": r"n_red=100000 is not allowed at map_size=\d+",

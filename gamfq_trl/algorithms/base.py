@@ -32,6 +32,9 @@ class QAlgorithmConfig:
             turns it on, with the env's.
         view_encoder: ``mlp`` (the flattened grid, cell-exact) or ``conv`` (two stride-2
             convolutions); see :class:`~gamfq_trl.modules.ObservationEncoder`.
+        view_hidden: width of the ``mlp`` view encoder's layer (``None``: ``2 * hidden``).
+            Its product with the flattened grid (7 x 13 x 13 inputs on battle) is the largest
+            of every network pass (docs/benchmarks.md, "the matrix-product floor").
         lr: Adam learning rate.
         lr_end: if set, the learning rate falls linearly from ``lr`` to ``lr_end`` over the
             run's ``train.episodes`` (``None``: constant).
@@ -56,6 +59,7 @@ class QAlgorithmConfig:
     recurrent: bool = False
     view_grid: bool = False
     view_encoder: str = "mlp"
+    view_hidden: int | None = None
     lr: float = 5e-4
     lr_end: float | None = None
     gamma: float = 0.95
@@ -96,6 +100,12 @@ class QAlgorithmConfig:
         )
         _check(
             self.view_encoder in ("mlp", "conv"), "view_encoder", self.view_encoder, "mlp or conv"
+        )
+        _check(
+            self.view_hidden is None or self.view_hidden > 0,
+            "view_hidden",
+            self.view_hidden,
+            "null (2 x algo.hidden) or an integer > 0",
         )
         for name in ("temperature_start", "temperature_end"):
             val = getattr(self, name)
@@ -204,6 +214,7 @@ def build_trunk(
             group=group,
             view_shape=view_shape,
             view_encoder=cfg.view_encoder,
+            view_hidden=cfg.view_hidden,
         )
     }
     primers: list[Any] = []

@@ -10,14 +10,18 @@ from torch import nn
 VIEW_ENCODERS = ("mlp", "conv")
 
 
-def _view_net(kind: str, view_shape: tuple[int, int, int], hidden: int) -> nn.Module:
-    """``mlp``: the flattened grid through one hidden layer, so every cell keeps its own
+def _view_net(
+    kind: str, view_shape: tuple[int, int, int], hidden: int, view_hidden: int | None = None
+) -> nn.Module:
+    """``mlp``: the flattened grid through one hidden layer of ``view_hidden`` units (default
+    ``2 * hidden``), so every cell keeps its own
     weights (aiming an attack means telling apart enemies one cell apart). ``conv``: two
     stride-2 3x3 convolutions (cheap, but coarse around the agent). A stride-1 conv stack
     would keep the layout too but cost ~20x the ``mlp``'s update time on this CPU."""
     c, h, w = view_shape
     if kind == "mlp":
-        return nn.Sequential(nn.Flatten(), nn.Linear(c * h * w, 2 * hidden), nn.ReLU())
+        width = 2 * hidden if view_hidden is None else int(view_hidden)
+        return nn.Sequential(nn.Flatten(), nn.Linear(c * h * w, width), nn.ReLU())
     if kind == "conv":
         return nn.Sequential(
             nn.Conv2d(c, 16, 3, stride=2),
@@ -36,13 +40,14 @@ class _ObservationNet(nn.Module):
         hidden: int,
         view_shape: tuple[int, int, int] | None,
         view_encoder: str = "mlp",
+        view_hidden: int | None = None,
     ):
         super().__init__()
         self.mlp = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU())
         self.conv: nn.Module | None = None
         out = hidden
         if view_shape is not None:
-            self.conv = _view_net(view_encoder, view_shape, hidden)
+            self.conv = _view_net(view_encoder, view_shape, hidden, view_hidden)
             with torch.no_grad():
                 flat = self.conv(torch.zeros(1, *view_shape)).shape[-1]
             out += flat
@@ -62,7 +67,8 @@ class _ObservationNet(nn.Module):
 class ObservationEncoder(TensorDictModule):
     """Fully connected observation encoder ``e(o_j)`` (paper Eq. 10), optionally with an
     encoder of the MAgent2 view grid (the original MFQ/MFAC input): ``view_encoder="mlp"``
-    (default, the flattened grid) or ``"conv"`` (two stride-2 convolutions).
+    (default, the flattened grid through ``view_hidden`` units, default ``2 * hidden``) or
+    ``"conv"`` (two stride-2 convolutions).
 
     Reads ``(group, "observation")`` ``[*B, n, obs_dim]`` (and ``(group, "view")``
     ``[*B, n, C, H, W]`` when ``view_shape`` is given), writes ``(group, "embedding")``
@@ -85,12 +91,13 @@ class ObservationEncoder(TensorDictModule):
         group: str = "agents",
         view_shape: tuple[int, int, int] | None = None,
         view_encoder: str = "mlp",
+        view_hidden: int | None = None,
         in_keys: list[NestedKey] | None = None,
         out_keys: list[NestedKey] | None = None,
     ) -> None:
         default_in = [(group, "observation")] + ([(group, "view")] if view_shape else [])
         super().__init__(
-            _ObservationNet(obs_dim, hidden, view_shape, view_encoder),
+            _ObservationNet(obs_dim, hidden, view_shape, view_encoder, view_hidden),
             in_keys=in_keys or default_in,
             out_keys=out_keys or [(group, "embedding")],
         )
