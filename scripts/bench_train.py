@@ -135,14 +135,22 @@ def loss_sum(terms: dict) -> torch.Tensor:
     return sum(v for k, v in terms.items() if k.startswith("loss"))
 
 
+def group_samples(p: dict, batch_size: int) -> list[tuple]:
+    """``(agent, mini-batch)`` for every group: the first ``batch_size`` world steps of the
+    acting rollout, only the keys the group's loss reads (what its replay buffer holds)."""
+    flat = p["data"].reshape(-1)
+    return [
+        (agent, flat[:batch_size].select(*agent.loss.in_keys, strict=False))
+        for agent in p["agents"].values()
+    ]
+
+
 def time_update(p: dict, batch_size: int, updates: int) -> float:
     """Seconds for one mini-batch update of every group (mean over ``updates``); a network
     shared by both groups is updated once per group, as training does (it draws twice the
     mini-batches per collected step, one per group's side)."""
-    flat = p["data"].reshape(-1)
     total = 0.0
-    for agent in p["agents"].values():
-        sample = flat[:batch_size].select(*agent.loss.in_keys, strict=False)
+    for agent, sample in group_samples(p, batch_size):
         loss_sum(agent.loss(sample)).backward()  # warm-up
         t0 = time.perf_counter()
         for _ in range(updates):
@@ -233,24 +241,20 @@ def replay_seconds(calls: Counter, repeats: int = 5) -> float:
 def matrix_floor(p: dict, batch_size: int) -> dict[str, float]:
     """Replayed seconds of the matrix products of one acting step (env excluded) and of one
     mini-batch update of every group (forward + backward, as :func:`time_update`)."""
-    env, policy = p["env"], p["policy"]
     td = p["data"][..., -1]["next"].exclude("reward", "done", "terminated", "truncated")
 
     def act() -> None:
         with torch.no_grad():
-            policy(td.clone())
+            p["policy"](td.clone())
 
-    flat = p["data"].reshape(-1)
     update_calls: Counter = Counter()
-    for agent in p["agents"].values():
-        sample = flat[:batch_size].select(*agent.loss.in_keys, strict=False)
+    for agent, sample in group_samples(p, batch_size):
 
         def update(agent=agent, sample=sample) -> None:
             loss_sum(agent.loss(sample)).backward()
             agent.optimizer.zero_grad()
 
         update_calls += record_matrix_ops(update)
-    del env
     return {
         "acting_matrix_s": replay_seconds(record_matrix_ops(act)),
         "update_matrix_s": replay_seconds(update_calls),
@@ -339,6 +343,8 @@ def main() -> None:
         parser.error(f"--algos {args.algos!r} must name distinct pipelines")
     if args.scale and algos != DEFAULT_ALGOS:
         parser.error("--scale compares gamfq and mfq only; leave --algos out")
+    if args.floor and algos != DEFAULT_ALGOS:
+        parser.error(f"--floor compares gamfq and mfq only; leave --algos {args.algos} out")
     torch.set_num_threads(args.threads)
     envs = {"num_envs": args.num_envs} if args.num_envs > 1 else None
     joint = args.joint_acting
@@ -358,7 +364,7 @@ def main() -> None:
         r = {"acting_steps_s": m["acting_steps_s"]}
         r["agent_samples_s"] = args.batch_size * m["agents"] / m["update_s"]
         for length in (500, 100):
-            n_updates = args.replay_ratio * length / args.batch_size
+            n_updates = updates_per_episode(args, length)
             r[f"episode_s_L{length}"] = length / r["acting_steps_s"] + n_updates * m["update_s"]
         res[a] = r
     print(
@@ -388,15 +394,20 @@ def main() -> None:
         print_scale(base, args)
 
 
+def updates_per_episode(args: argparse.Namespace, length: int) -> float:
+    """Mini-batch updates of every group in an episode of ``length`` world steps."""
+    return args.replay_ratio * length / args.batch_size
+
+
 def print_floor(base: dict, args: argparse.Namespace) -> None:
     """The ``--floor`` table: measured acting / update times beside their matrix products
     alone, and the 2000-episode L = 500 projection of each."""
     print("\nmatrix products alone (replayed at their shapes) against the measured times")
     print(f"{'':32s}{'gamfq':>12s}{'mfq':>12s}")
     rows = {}
+    n_updates = updates_per_episode(args, 500)
     for a in ("gamfq", "mfq"):
         m = base[a]
-        n_updates = args.replay_ratio * 500 / args.batch_size  # mini-batches of all groups
         rows[a] = {
             "act": 1e3 / m["acting_steps_s"],
             "act_mm": 1e3 * m["acting_matrix_s"] / max(1, args.num_envs),

@@ -75,9 +75,8 @@ def test_matrix_op_recorder_sees_forward_and_backward_products(bench):
     calls = bench.record_matrix_ops(lambda: lin(x).sum().backward())
     ops = {op for op, _ in calls}
     # forward: addmm; backward: one mm for the input's gradient, one for the weight's
-    assert torch.ops.aten.addmm.default in ops
+    assert ops == {torch.ops.aten.addmm.default, torch.ops.aten.mm.default}
     assert sum(n for (op, _), n in calls.items() if op is torch.ops.aten.mm.default) == 2
-    assert all("relu" not in str(op) for op in ops)
     assert bench.replay_seconds(calls, repeats=1) > 0
 
 
@@ -94,3 +93,11 @@ def test_floor_replays_less_than_the_measured_update(bench, monkeypatch, capsys)
     assert "matrix products alone" in out
     share = next(line for line in out.splitlines() if "matrix share" in line).split()[-2:]
     assert all(0 < float(v) < 1 for v in share)
+
+
+def test_floor_with_other_algos_is_a_usage_error(bench, monkeypatch, capsys):
+    monkeypatch.setattr("sys.argv", ["bench_train.py", "--floor", "--algos", "pomfq,mfq"])
+    with pytest.raises(SystemExit) as exit_info:
+        bench.main()
+    assert exit_info.value.code == 2
+    assert "--floor compares gamfq and mfq only" in capsys.readouterr().err
