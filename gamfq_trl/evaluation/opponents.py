@@ -33,6 +33,7 @@ __all__ = [
     "ChaserPolicy",
     "RandomPolicy",
     "ScriptedPolicy",
+    "block_gap",
     "make_opponent",
 ]
 
@@ -88,7 +89,7 @@ def _block_distance(anchor: torch.Tensor, width: int, point: torch.Tensor) -> to
     return gap.norm(dim=-1)
 
 
-def _block_gap(a: torch.Tensor, wa: int, b: torch.Tensor, wb: int) -> torch.Tensor:
+def block_gap(a: torch.Tensor, wa: int, b: torch.Tensor, wb: int) -> torch.Tensor:
     """Euclidean gap between the ``wa``-block at ``a`` and the ``wb``-block at ``b`` (zero
     when they touch or overlap). Shapes broadcast; the last dim is ``(x, y)``."""
     lo, elo = a.float(), b.float()
@@ -268,7 +269,7 @@ class ScriptedPolicy(TensorDictModuleBase):
             can_hit = hit.any(-1)
             attack = self.table.attack_base + hit.float().argmax(-1)
         # otherwise move towards the nearest enemy
-        dist = _block_gap(pos[:, :, None, :], w, epos[:, None, :, :], we)  # [B, n, m]
+        dist = block_gap(pos[:, :, None, :], w, epos[:, None, :, :], we)  # [B, n, m]
         dist = dist.masked_fill(~emask[:, None, :], float("inf"))
         idx = dist.argmin(-1)[..., None, None].expand(-1, -1, 1, 2)
         target = epos[:, None].expand(-1, pos.shape[1], -1, -1).gather(2, idx)  # [B,n,1,2]
@@ -277,7 +278,7 @@ class ScriptedPolicy(TensorDictModuleBase):
             reach = new[:, :, :, None, :] + attacks[None, None, None]  # [B, n, nm, na, 2]
             gap = _block_distance(target[:, :, :, None], we, reach).amin(-1)  # [B, n, nm]
         else:
-            gap = _block_gap(new, w, target, we)  # [B, n, nm]
+            gap = block_gap(new, w, target, we)  # [B, n, nm]
         blocked = _overlap(new, w, target, we)
         score = gap + self._noise(gap.shape, gap.device)
         barred = blocked | ~self._in_bounds(new) | ~self._allowed

@@ -68,6 +68,11 @@ class TrainConfig:
         team_reward: fraction of each agent's learning reward replaced by its team's mean
             reward at that step (0: the paper's individual rewards); see
             :mod:`gamfq_trl.training.team_reward`.
+        flee_shaping: potential-based shaping that pays predator-prey's prey for distance
+            from the nearest predator, as a fraction of the group's largest event reward
+            (0: the env's rewards); see :mod:`gamfq_trl.training.shaping`.
+        chase_shaping: the same for every attacking group (predators, battle teams), paid
+            for closing on the nearest enemy.
     """
 
     episodes: int = 400
@@ -93,6 +98,8 @@ class TrainConfig:
     joint_acting: bool = False
     n_step: int = 1
     team_reward: float = 0.0
+    flee_shaping: float = 0.0
+    chase_shaping: float = 0.0
     eval_weights: str = "target"
     average_last: int = 0
     snapshot_every: int = 50

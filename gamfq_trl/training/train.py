@@ -51,6 +51,7 @@ from gamfq_trl.training.run_state import (
     restore_run_state,
     trim_logs,
 )
+from gamfq_trl.training.shaping import distance_shaping, shaping_roles
 from gamfq_trl.training.sharing import (
     SYMMETRIC_TASKS,
     acting_policy,
@@ -118,7 +119,8 @@ def validate_config(cfg: DictConfig) -> None:
         resolve_init_checkpoint(t.init_from)  # a missing file fails before anything is built
     get_algorithm(cfg.algo.name)
     make_config(cfg.algo.name, algo_options(cfg))
-    make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
+    task = make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
+    shaping_roles(task, float(t.flee_shaping), float(t.chase_shaping))
 
 
 def snapshot_name(episode: int) -> str:
@@ -406,6 +408,9 @@ class SelfPlayTraining:
         # env, agents, one policy acting for every group
         seed_everything(int(cfg.seed))
         self.base_env = make_env(**env_options(cfg))
+        self.shaping = shaping_roles(
+            self.base_env.task, float(t.flee_shaping), float(t.chase_shaping)
+        )
         agents = build_agents(self.base_env, cfg, device)
         if use_shared_network(cfg):
             agents = share_network(agents, self.base_env)
@@ -501,9 +506,10 @@ class SelfPlayTraining:
                 opponent = self.pool.opponent if self.pool is not None else None
                 learners = [g for g in self.agents if g != opponent]  # a snapshot does not learn
                 n_step, gamma = int(t.n_step), float(self.cfg.algo.gamma)
-                # what is learned from: the batch with team-mixed rewards (the logs keep the
-                # env's own rewards)
+                # what is learned from: the batch with team-mixed and distance-shaped rewards
+                # (the logs keep the env's own rewards)
                 signal = mix_team_reward(batch, list(self.agents), float(t.team_reward))
+                signal = distance_shaping(signal, self.base_env.task, self.shaping, gamma)
                 extend_buffers(self.buffers, self.agents, signal, learners, n_step, gamma)
                 losses = learn(self.agents, signal, self.buffers, self.cfg, counters, learners)
                 self.loss_log = losses or self.loss_log

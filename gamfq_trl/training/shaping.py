@@ -1,0 +1,119 @@
+"""Distance shaping of the learning rewards (``train.flee_shaping``, ``train.chase_shaping``).
+
+Predator-Prey's prey are paid once, when they die (-1 for the hit, -0.5 for dying: one hit
+kills them). With gamma 0.95 the values of a prey's moves then differ by a few percent of one
+discounted death, and a trained prey's moves are close to random: against the ``scripted``
+predators 38% of its moves (80% of the default run's prey steps in the first 10 steps,
+docs/learning.md "The prey do not flee") bring it closer to the nearest predator, a uniformly
+random prey's 51%, the ``scripted`` prey's none.
+
+Potential-based shaping (Ng, Harada & Russell 1999) adds ``F = gamma * Phi(s') - Phi(s)`` to
+each reward; it leaves the optimal policies of an MDP unchanged (and the Nash equilibria of a
+stochastic game, Devlin & Kudenko 2011) while paying for progress at every step. Here
+
+* a fleeing agent (prey): ``Phi = coef * scale * min(d, cap) / cap``;
+* an attacking agent (predators, battle teams): ``Phi = -coef * scale * min(d, cap) / cap``,
+
+with ``d`` the Euclidean gap between the agent's body and the nearest living enemy body,
+``cap`` the group's neighbour radius R, ``scale`` the group's largest event reward
+(:meth:`TaskConfig.group_reward_scale`, so ``coef`` is a fraction of the reward the loss
+divides by). An agent that is dead at ``s'`` takes its role's worst potential (a caught
+prey is at distance 0, a dead attacker as far as ``cap``) and one with no living enemy its
+best (an attacker whose enemies are all dead has nothing left to approach), so dying never
+pays and the last kill is not penalised. Only the learning signal changes: the episode logs
+keep the env's own rewards.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+from gamfq_trl.evaluation.opponents import block_gap
+
+__all__ = ["distance_shaping", "shaping_roles"]
+
+
+def shaping_roles(task: Any, flee: float, chase: float) -> dict[str, float]:
+    """Signed coefficient per group of ``task`` (a :class:`TaskConfig`): ``+flee`` for
+    predator-prey's prey, ``-chase`` for every attacking group; groups at 0 are left out.
+    Raises ``ValueError`` for a negative coefficient or ``flee`` on a task without prey."""
+    for name, value in (("flee_shaping", flee), ("chase_shaping", chase)):
+        if not value >= 0.0:
+            raise ValueError(f"train.{name}={value} must be >= 0 (0: the env's rewards)")
+    groups = list(task.groups)
+    if flee and "prey" not in groups:
+        raise ValueError(
+            f"train.flee_shaping={flee} shapes prey, and task {task.name!r} has none "
+            f"(groups {groups}); it applies to predator_prey"
+        )
+    coefs = {g: (flee if g == "prey" else -chase) for g in groups}
+    return {g: c for g, c in coefs.items() if c}
+
+
+def _potential(
+    pos: torch.Tensor,
+    alive: torch.Tensor,
+    width: int,
+    enemy_pos: torch.Tensor,
+    enemy_alive: torch.Tensor,
+    enemy_width: int,
+    cap: float,
+    sign: float,
+) -> torch.Tensor:
+    """``sign * min(d, cap) / cap`` ``[*B, n]`` to the nearest living enemy (``sign`` +1:
+    flee, -1: chase), with the role's worst value where the agent is dead and its best where
+    no enemy lives."""
+    gap = block_gap(pos[..., :, None, :], width, enemy_pos[..., None, :, :], enemy_width)
+    gap = gap.masked_fill(~enemy_alive[..., None, :], float("inf")).amin(-1)
+    frac = gap.clamp(max=cap) / cap
+    frac = frac.masked_fill(~enemy_alive.any(-1, keepdim=True), (1.0 + sign) / 2)
+    frac = frac.masked_fill(~alive, (1.0 - sign) / 2)
+    return sign * frac
+
+
+def distance_shaping(
+    batch: TensorDictBase, task: Any, coefs: dict[str, float], gamma: float
+) -> TensorDictBase:
+    """A shallow copy of ``batch`` whose ``("next", g, "reward")`` ``[*B, n, 1]`` has the
+    potential-based term ``gamma * Phi(s') - Phi(s)`` added for every group in ``coefs``
+    (:func:`shaping_roles`; see the module docstring). The term is 0 for agents that were
+    dead when acting. ``coefs`` empty returns ``batch`` itself."""
+    if not coefs:
+        return batch
+    groups = list(task.groups)
+    if len(groups) != 2:
+        raise ValueError(f"distance shaping needs two groups, task {task.name!r} has {groups}")
+    sizes = task.agent_sizes()
+    out = batch.copy()
+    nxt = out.get("next").copy()
+    out.set("next", nxt)
+    for g, coef in coefs.items():
+        enemy = groups[1] if g == groups[0] else groups[0]
+        cap = float(task.group_radius(g))
+        scale = abs(coef) * float(task.group_reward_scale(g))
+        sign = 1.0 if coef > 0 else -1.0
+
+        phi_before, phi_after = (
+            _potential(
+                root.get((g, "position")),
+                root.get((g, "mask")).bool(),
+                int(sizes[g]),
+                root.get((enemy, "position")),
+                root.get((enemy, "mask")).bool(),
+                int(sizes[enemy]),
+                cap,
+                sign,
+            )
+            for root in (batch, batch.get("next"))
+        )
+        acting = batch.get((g, "mask")).bool()
+        term = scale * (gamma * phi_after - phi_before)
+        term = term.masked_fill(~acting, 0.0).unsqueeze(-1)
+        reward = batch.get(("next", g, "reward"))
+        sub = nxt.get(g).copy()
+        sub.set("reward", reward + term.to(reward.dtype))
+        nxt.set(g, sub)
+    return out
