@@ -33,6 +33,7 @@ __all__ = [
     "ChaserPolicy",
     "RandomPolicy",
     "ScriptedPolicy",
+    "block_distance",
     "block_gap",
     "make_opponent",
 ]
@@ -77,7 +78,7 @@ class RandomPolicy(TensorDictModuleBase):
         return tensordict
 
 
-def _block_distance(anchor: torch.Tensor, width: int, point: torch.Tensor) -> torch.Tensor:
+def block_distance(anchor: torch.Tensor, width: int, point: torch.Tensor) -> torch.Tensor:
     """Euclidean distance from ``point`` to the ``width`` x ``width`` block at ``anchor``.
 
     Shapes broadcast; the last dim is ``(x, y)``. Zero when the point is inside the block.
@@ -276,7 +277,7 @@ class ScriptedPolicy(TensorDictModuleBase):
         new = pos[:, :, None, :] + moves[None, None]  # [B, n, nm, 2]
         if has_attacks and self.approach == "reach":
             reach = new[:, :, :, None, :] + attacks[None, None, None]  # [B, n, nm, na, 2]
-            gap = _block_distance(target[:, :, :, None], we, reach).amin(-1)  # [B, n, nm]
+            gap = block_distance(target[:, :, :, None], we, reach).amin(-1)  # [B, n, nm]
         else:
             gap = block_gap(new, w, target, we)  # [B, n, nm]
         blocked = _overlap(new, w, target, we)
@@ -306,7 +307,7 @@ class ScriptedPolicy(TensorDictModuleBase):
             return action
         w = self.table.width
         cells = pos[:, :, None, :] + self._attacks[None, None]  # [B, n, na, 2]
-        k = _block_distance(target, self.enemy_width, cells).argmin(-1)  # [B, n]
+        k = block_distance(target, self.enemy_width, cells).argmin(-1)  # [B, n]
         cell = cells.gather(2, k[..., None, None].expand(-1, -1, 1, 2))  # [B, n, 1, 2]
         mate = _overlap(cell, 1, pos[:, None, :, :], w) & mask[:, None, :]  # [B, n, n]
         random_move = torch.randint(
@@ -318,7 +319,7 @@ class ScriptedPolicy(TensorDictModuleBase):
     def _flee(self, pos: torch.Tensor, epos: torch.Tensor, emask: torch.Tensor) -> torch.Tensor:
         """Actions ``[B, n]`` of prey: maximise the distance to the closest predator."""
         new = pos[:, :, None, :] + self._moves[None, None]  # [B, n, nm, 2]
-        dist = _block_distance(epos[:, None, None, :, :], self.enemy_width, new[:, :, :, None, :])
+        dist = block_distance(epos[:, None, None, :, :], self.enemy_width, new[:, :, :, None, :])
         dist = dist.masked_fill(~emask[:, None, None, :], float("inf")).amin(-1)  # [B, n, nm]
         wall = torch.minimum(new - 1, (self.map_size - 2) - new).amin(-1).clamp(max=3).float()
         score = dist + self.wall_weight * wall + self._noise(dist.shape, dist.device)

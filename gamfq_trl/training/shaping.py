@@ -2,10 +2,11 @@
 
 Predator-Prey's prey are paid once, when they die (-1 for the hit, -0.5 for dying: one hit
 kills them). With gamma 0.95 the values of a prey's moves then differ by a few percent of one
-discounted death, and a trained prey's moves are close to random: against the ``scripted``
-predators 38% of its moves (80% of the default run's prey steps in the first 10 steps,
-docs/learning.md "The prey do not flee") bring it closer to the nearest predator, a uniformly
-random prey's 51%, the ``scripted`` prey's none.
+discounted death, and a trained prey flees little better than a random one: against the
+``scripted`` predators, over the first 10 steps, 12% of the 800-episode run's prey moves
+bring it closer to the nearest predator and 29% are the farthest move (a random prey: 19%
+and 12%; the ``scripted`` prey: 0% and 100%; ``scripts/prey_moves.py``, docs/learning.md
+"The prey do not flee").
 
 Potential-based shaping (Ng, Harada & Russell 1999) adds ``F = gamma * Phi(s') - Phi(s)`` to
 each reward; it leaves the optimal policies of an MDP unchanged (and the Nash equilibria of a
