@@ -2,7 +2,7 @@
 
 ``stats`` and ``actions`` need only numpy; ``opponents`` (the random / chaser / scripted
 ladder) and ``attacks`` (attack accuracy and reach use) need torch/tensordict and
-``plots`` matplotlib, both imported here too. ``runs`` (load a trained run), ``faceoff``
+``plots`` matplotlib, both imported here too; ``flee`` scores predator-prey's prey moves. ``runs`` (load a trained run), ``faceoff``
 (rounds between two sides), ``roles`` (predator-prey face-offs by role), ``tournament``
 (round-robin + ratings) and ``report`` (Markdown over a folder of runs) build on them; see
 README "Evaluation".
@@ -22,6 +22,7 @@ from .actions import (
 )
 from .attacks import AttackCounts, AttackSpec, attack_counts, attack_rates, attack_specs
 from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
+from .flee import FleeCounts, flee_counts, flee_rates
 from .formation import spread_trace, team_spread
 from .opponents import (
     OPPONENTS,
@@ -86,6 +87,7 @@ __all__ = [
     "AttackCounts",
     "AttackSpec",
     "ChaserPolicy",
+    "FleeCounts",
     "Outcome",
     "OutcomeSummary",
     "PredatorPreyRule",
@@ -100,6 +102,8 @@ __all__ = [
     "battle_winner",
     "bootstrap_ratings",
     "bradley_terry",
+    "flee_counts",
+    "flee_rates",
     "make_opponent",
     "move_offsets",
     "outcome_score",
