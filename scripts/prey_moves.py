@@ -76,9 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     from gamfq_trl.evaluation.runs import RunError, load_run
 
     try:
-        run = load_run(args.run, args.which)
-        if run.task != "predator_prey":
-            raise RunError(f"{args.run}: task {run.task!r}, not predator_prey")
+        run = load_run(args.run, args.which, task="predator_prey")
     except (RunError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -70,10 +70,9 @@ def flee_counts(
     dist = dist.masked_fill(~emask[..., None, None, :], float("inf")).amin(-1)  # [..., n, nm]
     inside = ((new >= 1) & (new <= map_size - 2)).all(-1)
     dist = dist.masked_fill(~inside | (dist == 0), -1.0)  # barred moves
-    stay = table.moves.index((0, 0))
     n_moves = len(table.moves)
     chosen = dist.gather(-1, action.clamp(0, n_moves - 1)[..., None])[..., 0]
-    now, best = dist[..., stay], dist.amax(-1)
+    now, best = dist[..., table.stay], dist.amax(-1)
     chosen = torch.where(chosen < 0, now, chosen)  # a barred move leaves the prey in place
     counted = mask & (action < n_moves) & emask.any(-1, keepdim=True) & (now >= 0)
     return FleeCounts(

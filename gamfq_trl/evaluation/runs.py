@@ -141,7 +141,9 @@ def _resolve_checkpoint(path: Path, which: str) -> Path:
     return ckpt
 
 
-def load_run(path: str | Path, which: str = "final", weights: str | None = None) -> LoadedRun:
+def load_run(
+    path: str | Path, which: str = "final", weights: str | None = None, task: str | None = None
+) -> LoadedRun:
     """Load a run directory's ``checkpoints/<which>.pt`` and rebuild its agents.
 
     ``weights``: ``online`` or ``target`` (the soft-updated target network, see
@@ -152,6 +154,7 @@ def load_run(path: str | Path, which: str = "final", weights: str | None = None)
     opponent. Every failure raises :class:`RunError` with one line naming the path and what
     was expected: missing or non-directory path, no checkpoints, an unreadable or foreign
     checkpoint, a checkpoint without a config, or networks that do not fit the config.
+    ``task``: require a run of that task (checked before the agents are rebuilt).
     """
     from gamfq_trl.algorithms import build_agent
     from gamfq_trl.envs import make_env
@@ -175,10 +178,12 @@ def load_run(path: str | Path, which: str = "final", weights: str | None = None)
         raise RunError(f"{ckpt}: checkpoint has no 'config' with 'env' and 'algo' sections")
     env_cfg = dict(config["env"])
     algo_cfg = dict(config["algo"])
-    task = env_cfg.get("task")
+    required, task = task, env_cfg.get("task")
     algo = algo_cfg.pop("name", None)
     if task not in TASK_GROUPS or not algo:
         raise RunError(f"{ckpt}: config names task={task!r}, algo={algo!r}; not a known run")
+    if required is not None and task != required:
+        raise RunError(f"{path}: task {task!r}, not {required}")
     try:
         env = make_env(**{**env_cfg, "num_envs": 1, "seed": 0})
         agents = {g: build_agent(algo, env, g, algo_cfg) for g in env.group_names}
