@@ -97,3 +97,45 @@ def test_flee_shaping_on_battle_fails_before_training(tmp_path):
     with pytest.raises(ValueError, match=r"train.flee_shaping=0.5 shapes prey"):
         train(compose_config([*tiny("battle"), "train.flee_shaping=0.5"]), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_the_distance_reward_pays_where_the_move_ends_and_not_for_dying():
+    # prey 0 steps from gap 2 to gap 5, prey 1 is caught; the predator ends at gap 5 / 2
+    before = _root([[13, 10], [16, 10]], [True, True], [[10, 10]], [True])
+    after = _root([[16, 10], [-1, -1]], [True, False], [[10, 10]], [True])
+    dense = shaping_roles(PP, flee=0.6, chase=0.01, kind="reward")
+    out = distance_shaping(_batch(before, after), PP, {}, 0.9, dense)
+    prey = out["next", "prey", "reward"][0, :, 0]
+    torch.testing.assert_close(prey, torch.tensor([0.6 * 5 / 6, 0.0]))  # no -Phi(s)
+    # the predator pays for its gap to the nearest living prey (5 of R = 7), scale 100
+    pred = out["next", "predator", "reward"][0, 0, 0]
+    torch.testing.assert_close(pred, torch.tensor(-0.01 * 100 * 5 / 7))
+    # both kinds at once add up; neither: the batch itself
+    both = distance_shaping(_batch(before, after), PP, shaping_roles(PP, 0.6, 0.0), 0.9, dense)
+    shaped = distance_shaping(_batch(before, after), PP, shaping_roles(PP, 0.6, 0.0), 0.9)
+    torch.testing.assert_close(
+        both["next", "prey", "reward"],
+        shaped["next", "prey", "reward"] + out["next", "prey", "reward"],
+    )
+    batch = _batch(before, after)
+    assert distance_shaping(batch, PP, {}, 0.9, {}) is batch
+
+
+def test_flee_reward_on_battle_and_negative_values_are_one_line_errors(tmp_path):
+    with pytest.raises(ValueError, match=r"train.flee_reward=1.0 shapes prey.*'battle'"):
+        train(compose_config([*tiny("battle"), "train.flee_reward=1.0"]), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(ValueError, match=r"train.chase_reward=-0.1 must be >= 0"):
+        shaping_roles(PP, 0.0, -0.1, kind="reward")
+
+
+def test_the_replay_buffer_holds_the_distance_rewards(tmp_path):
+    over = ["algo=mfq", "algo.hidden=16", "train.episodes=1", "train.flee_reward=0.5"]
+    run = tmp_path / "run"
+    train(compose_config([*tiny("predator_prey"), *over]), run)
+    storage = read_checkpoint(run / "checkpoints" / "last.pt")["run"]["buffers"]["prey"]
+    n = int(storage["_storage"]["_len"])
+    alive = storage["_storage"]["_storage"]["prey.mask"][:n]
+    rewards = storage["_storage"]["_storage"]["next.prey.reward"][:n, :, 0][alive]
+    # the env pays an alive prey nothing unless it is hit (-1): the distance reward is positive
+    assert (rewards > 0).float().mean() > 0.5 and (rewards <= 0.5).all()

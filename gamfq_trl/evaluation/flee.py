@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 from .actions import ActionTable
 from .opponents import block_distance
 
-__all__ = ["FleeCounts", "flee_counts", "flee_rates"]
+__all__ = ["FleeCounts", "flee_counts", "flee_rates", "move_distances"]
 
 
 class FleeCounts(NamedTuple):
@@ -47,6 +47,35 @@ class FleeCounts(NamedTuple):
         return FleeCounts(*(a + b for a, b in zip(self, other, strict=True)))
 
 
+def move_distances(
+    td: TensorDictBase,
+    table: ActionTable,
+    predator_width: int,
+    map_size: int,
+    prey: str = "prey",
+    predator: str = "predator",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The distance to the nearest living predator after each of the prey's moves, on the
+    positions of ``td`` (root ``(prey, "position" | "mask")`` and the predators' position and
+    mask, any leading batch shape): ``[..., n_prey, n_moves]``, -1 for a barred move (out
+    of the playable interior or onto a predator); and the mask of the prey that count
+    (alive, a living predator on the map, not on a predator's cell). ``table`` is the
+    prey's action table (:func:`~gamfq_trl.evaluation.actions.action_table` ``("prey")``
+    for the reference task)."""
+    pos = td.get((prey, "position")).long()
+    mask = td.get((prey, "mask")).bool()
+    epos = td.get((predator, "position")).long()
+    emask = td.get((predator, "mask")).bool() & (epos >= 0).all(-1)
+    moves = torch.tensor(table.moves, dtype=torch.int64, device=pos.device)  # [nm, 2]
+    new = pos[..., :, None, :] + moves  # [..., n, nm, 2]
+    dist = block_distance(epos[..., None, None, :, :], predator_width, new[..., None, :])
+    dist = dist.masked_fill(~emask[..., None, None, :], float("inf")).amin(-1)  # [..., n, nm]
+    inside = ((new >= 1) & (new <= map_size - 2)).all(-1)
+    dist = dist.masked_fill(~inside | (dist == 0), -1.0)  # barred moves
+    counted = mask & emask.any(-1, keepdim=True) & (dist[..., table.stay] >= 0)
+    return dist, counted
+
+
 def flee_counts(
     td: TensorDictBase,
     table: ActionTable,
@@ -56,25 +85,15 @@ def flee_counts(
     predator: str = "predator",
 ) -> FleeCounts:
     """Count the prey moves of ``td`` (root ``(prey, "position" | "mask" | "action")`` and the
-    predators' position and mask, any leading batch shape): see the module docstring.
-    ``table`` is the prey's action table (:func:`~gamfq_trl.evaluation.actions.action_table`
-    ``("prey")`` for the reference task)."""
-    pos = td.get((prey, "position")).long()
-    mask = td.get((prey, "mask")).bool()
+    predators' position and mask, any leading batch shape): see the module docstring and
+    :func:`move_distances`."""
+    dist, counted = move_distances(td, table, predator_width, map_size, prey, predator)
     action = td.get((prey, "action")).long()
-    epos = td.get((predator, "position")).long()
-    emask = td.get((predator, "mask")).bool() & (epos >= 0).all(-1)
-    moves = torch.tensor(table.moves, dtype=torch.int64, device=pos.device)  # [nm, 2]
-    new = pos[..., :, None, :] + moves  # [..., n, nm, 2]
-    dist = block_distance(epos[..., None, None, :, :], predator_width, new[..., None, :])
-    dist = dist.masked_fill(~emask[..., None, None, :], float("inf")).amin(-1)  # [..., n, nm]
-    inside = ((new >= 1) & (new <= map_size - 2)).all(-1)
-    dist = dist.masked_fill(~inside | (dist == 0), -1.0)  # barred moves
     n_moves = len(table.moves)
     chosen = dist.gather(-1, action.clamp(0, n_moves - 1)[..., None])[..., 0]
     now, best = dist[..., table.stay], dist.amax(-1)
     chosen = torch.where(chosen < 0, now, chosen)  # a barred move leaves the prey in place
-    counted = mask & (action < n_moves) & emask.any(-1, keepdim=True) & (now >= 0)
+    counted = counted & (action < n_moves)
     return FleeCounts(
         steps=int(counted.sum()),
         closer=int((counted & (chosen < now)).sum()),

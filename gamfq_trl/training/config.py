@@ -73,6 +73,11 @@ class TrainConfig:
             (0: the env's rewards); see :mod:`gamfq_trl.training.shaping`.
         chase_shaping: the same for every attacking group (predators, battle teams), paid
             for closing on the nearest enemy.
+        flee_reward: a dense distance reward for predator-prey's prey, as a fraction of the
+            group's largest event reward at distance R or more (0 once caught; 0: off). Unlike
+            the shaping it changes the task, and widens the gaps between the moves' values.
+        chase_reward: the same for every attacking group: minus the fraction at distance R
+            or more from the nearest enemy, 0 in contact.
     """
 
     episodes: int = 400
@@ -100,6 +105,8 @@ class TrainConfig:
     team_reward: float = 0.0
     flee_shaping: float = 0.0
     chase_shaping: float = 0.0
+    flee_reward: float = 0.0
+    chase_reward: float = 0.0
     eval_weights: str = "target"
     average_last: int = 0
     snapshot_every: int = 50

@@ -23,6 +23,16 @@ prey is at distance 0, a dead attacker as far as ``cap``) and one with no living
 best (an attacker whose enemies are all dead has nothing left to approach), so dying never
 pays and the last kill is not penalised. Only the learning signal changes: the episode logs
 keep the env's own rewards.
+
+Potential-based shaping also leaves the gaps between a state's optimal action values as they
+were (``Q*_shaped(s, a) = Q*(s, a) - Phi(s)``): it speeds learning up, but once the values are
+learned one move leads another by no more than before. The **distance reward**
+(``train.flee_reward``, ``train.chase_reward``) does widen them: it adds ``scale * Phi(s')``
+(the ``Phi`` above, without the ``-Phi(s)`` that cancels) to the reward of every agent that
+acts, so a prey is paid at once for where its move takes it (``coef * scale`` at distance
+``cap`` or more, 0 once caught) and an attacker pays for every step spent away from its
+enemies. It changes the task (a prey is paid for distance, not only for living), so it is a
+separate option.
 """
 
 from __future__ import annotations
@@ -37,17 +47,19 @@ from gamfq_trl.evaluation.opponents import block_gap
 __all__ = ["distance_shaping", "shaping_roles"]
 
 
-def shaping_roles(task: Any, flee: float, chase: float) -> dict[str, float]:
+def shaping_roles(task: Any, flee: float, chase: float, kind: str = "shaping") -> dict[str, float]:
     """Signed coefficient per group of ``task`` (a :class:`TaskConfig`): ``+flee`` for
     predator-prey's prey, ``-chase`` for every attacking group; groups at 0 are left out.
+    ``kind`` names the options in errors (``shaping``: ``train.flee_shaping`` /
+    ``train.chase_shaping``; ``reward``: ``train.flee_reward`` / ``train.chase_reward``).
     Raises ``ValueError`` for a negative coefficient or ``flee`` on a task without prey."""
-    for name, value in (("flee_shaping", flee), ("chase_shaping", chase)):
+    for name, value in ((f"flee_{kind}", flee), (f"chase_{kind}", chase)):
         if not value >= 0.0:
             raise ValueError(f"train.{name}={value} must be >= 0 (0: the env's rewards)")
     groups = list(task.groups)
     if flee and "prey" not in groups:
         raise ValueError(
-            f"train.flee_shaping={flee} shapes prey, and task {task.name!r} has none "
+            f"train.flee_{kind}={flee} shapes prey, and task {task.name!r} has none "
             f"(groups {groups}); it applies to predator_prey"
         )
     coefs = {g: (flee if g == "prey" else -chase) for g in groups}
@@ -75,14 +87,37 @@ def _potential(
     return sign * frac
 
 
+def _group_potential(
+    root: TensorDictBase, group: str, enemy: str, sizes: dict[str, int], cap: float, sign: float
+) -> torch.Tensor:
+    """:func:`_potential` of ``group`` against ``enemy`` on the positions of ``root``."""
+    return _potential(
+        root.get((group, "position")),
+        root.get((group, "mask")).bool(),
+        int(sizes[group]),
+        root.get((enemy, "position")),
+        root.get((enemy, "mask")).bool(),
+        int(sizes[enemy]),
+        cap,
+        sign,
+    )
+
+
 def distance_shaping(
-    batch: TensorDictBase, task: Any, coefs: dict[str, float], gamma: float
+    batch: TensorDictBase,
+    task: Any,
+    coefs: dict[str, float],
+    gamma: float,
+    dense: dict[str, float] | None = None,
 ) -> TensorDictBase:
     """A shallow copy of ``batch`` whose ``("next", g, "reward")`` ``[*B, n, 1]`` has the
     potential-based term ``gamma * Phi(s') - Phi(s)`` added for every group in ``coefs``
-    (:func:`shaping_roles`; see the module docstring). The term is 0 for agents that were
-    dead when acting. ``coefs`` empty returns ``batch`` itself."""
-    if not coefs:
+    and the distance reward ``Phi(s')`` for every group in ``dense`` (both from
+    :func:`shaping_roles`, each ``Phi`` with its own coefficient; see the module docstring).
+    Both are 0 for agents that were dead when acting. With nothing to add, returns ``batch``
+    itself."""
+    dense = dense or {}
+    if not coefs and not dense:
         return batch
     groups = list(task.groups)
     if len(groups) != 2:
@@ -91,30 +126,25 @@ def distance_shaping(
     out = batch.copy()
     nxt = out.get("next").copy()
     out.set("next", nxt)
-    for g, coef in coefs.items():
+    for g in [g for g in groups if g in coefs or g in dense]:
         enemy = groups[1] if g == groups[0] else groups[0]
         cap = float(task.group_radius(g))
-        scale = abs(coef) * float(task.group_reward_scale(g))
-        sign = 1.0 if coef > 0 else -1.0
+        scale = float(task.group_reward_scale(g))
 
-        phi_before, phi_after = (
-            _potential(
-                root.get((g, "position")),
-                root.get((g, "mask")).bool(),
-                int(sizes[g]),
-                root.get((enemy, "position")),
-                root.get((enemy, "mask")).bool(),
-                int(sizes[enemy]),
-                cap,
-                sign,
-            )
-            for root in (batch, batch.get("next"))
-        )
         acting = batch.get((g, "mask")).bool()
-        term = scale * (gamma * phi_after - phi_before)
+        term = torch.zeros(acting.shape, device=acting.device)
+        if g in coefs:
+            sign = 1.0 if coefs[g] > 0 else -1.0
+            before = _group_potential(batch, g, enemy, sizes, cap, sign)
+            after = _group_potential(batch.get("next"), g, enemy, sizes, cap, sign)
+            term = term + abs(coefs[g]) * scale * (gamma * after - before)
+        if g in dense:
+            sign = 1.0 if dense[g] > 0 else -1.0
+            after = _group_potential(batch.get("next"), g, enemy, sizes, cap, sign)
+            term = term + abs(dense[g]) * scale * after
         term = term.masked_fill(~acting, 0.0).unsqueeze(-1)
         reward = batch.get(("next", g, "reward"))
         sub = nxt.get(g).copy()
-        sub.set("reward", reward + term.to(reward.dtype))
+        sub.set("reward", reward + term.to(device=reward.device, dtype=reward.dtype))
         nxt.set(g, sub)
     return out

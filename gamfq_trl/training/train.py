@@ -121,6 +121,7 @@ def validate_config(cfg: DictConfig) -> None:
     make_config(cfg.algo.name, algo_options(cfg))
     task = make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
     shaping_roles(task, float(t.flee_shaping), float(t.chase_shaping))
+    shaping_roles(task, float(t.flee_reward), float(t.chase_reward), kind="reward")
 
 
 def snapshot_name(episode: int) -> str:
@@ -411,6 +412,9 @@ class SelfPlayTraining:
         self.shaping = shaping_roles(
             self.base_env.task, float(t.flee_shaping), float(t.chase_shaping)
         )
+        self.distance_reward = shaping_roles(
+            self.base_env.task, float(t.flee_reward), float(t.chase_reward), kind="reward"
+        )
         agents = build_agents(self.base_env, cfg, device)
         if use_shared_network(cfg):
             agents = share_network(agents, self.base_env)
@@ -509,7 +513,9 @@ class SelfPlayTraining:
                 # what is learned from: the batch with team-mixed and distance-shaped rewards
                 # (the logs keep the env's own rewards)
                 signal = mix_team_reward(batch, list(self.agents), float(t.team_reward))
-                signal = distance_shaping(signal, self.base_env.task, self.shaping, gamma)
+                signal = distance_shaping(
+                    signal, self.base_env.task, self.shaping, gamma, self.distance_reward
+                )
                 extend_buffers(self.buffers, self.agents, signal, learners, n_step, gamma)
                 losses = learn(self.agents, signal, self.buffers, self.cfg, counters, learners)
                 self.loss_log = losses or self.loss_log
