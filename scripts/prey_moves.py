@@ -6,7 +6,10 @@ Plays ``--rounds`` greedy rounds of ``--horizon`` steps with the run's prey agai
 ``--opponent`` predators, then the same with the fixed prey (``--opponent``) and with random
 prey, and counts for every alive prey-step whether its move brought it closer to the nearest
 predator, whether it was the farthest move, and the cells it gave away
-(:mod:`gamfq_trl.evaluation.flee`). Prints one line per prey team and writes
+(:mod:`gamfq_trl.evaluation.flee`); for the run's prey also how its Q values rank the moves
+(``q_lead``: the greedy move's value minus the best farthest move's, ``q_spread``: best minus
+worst allowed move, ``q_scale``: the greedy value's size, all in the loss's reward units).
+Prints one line per prey team and writes
 ``<RUN>/prey_moves_<opponent>[_<which>].json``.
 """
 
@@ -43,7 +46,13 @@ def prey_move_rates(run, opponent: str, rounds: int, horizon: int, seed: int) ->
     from gamfq_trl.envs import make_env
     from gamfq_trl.evaluation.attacks import env_action_table
     from gamfq_trl.evaluation.faceoff import eval_env_options, pair_policy
-    from gamfq_trl.evaluation.flee import FleeCounts, flee_counts, flee_rates
+    from gamfq_trl.evaluation.flee import (
+        FleeCounts,
+        flee_counts,
+        flee_rates,
+        move_distances,
+        move_value_gaps,
+    )
     from gamfq_trl.evaluation.runs import load_run
 
     prey_side = load_run(run) if isinstance(run, str) else run
@@ -59,14 +68,23 @@ def prey_move_rates(run, opponent: str, rounds: int, horizon: int, seed: int) ->
     for hook in hooks:
         hook()
     total = FleeCounts(0, 0, 0, 0.0)
+    gaps = {"steps": 0, "lead": 0.0, "spread": 0.0, "scale": 0.0}
     with set_interaction_type("deterministic"), torch.no_grad():
         td = env.reset()
         for _ in range(horizon):
             td = policy(td)
             total = total + flee_counts(td, table, predator_width, base.task.map_size)
+            q = td.get(("prey", "action_value"), None)
+            if q is not None:  # a trained prey: how its values rank the farthest moves
+                dist, counted = move_distances(td, table, predator_width, base.task.map_size)
+                for k, v in move_value_gaps(q, dist, counted).items():
+                    gaps[k] += v
             td, root = env.step_and_maybe_reset(td)
             td = root
-    return {"prey_steps": total.steps, **flee_rates(total)}
+    out = {"prey_steps": total.steps, **flee_rates(total)}
+    if gaps["steps"]:
+        out.update({f"q_{k}": gaps[k] / gaps["steps"] for k in ("lead", "spread", "scale")})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

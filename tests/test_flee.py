@@ -11,7 +11,13 @@ from tensordict import TensorDict
 from test_faceoff import _train
 
 from gamfq_trl.evaluation.actions import action_table
-from gamfq_trl.evaluation.flee import FleeCounts, flee_counts, flee_rates
+from gamfq_trl.evaluation.flee import (
+    FleeCounts,
+    flee_counts,
+    flee_rates,
+    move_distances,
+    move_value_gaps,
+)
 
 TABLE = action_table("prey")
 prey_moves = load_script("prey_moves")
@@ -63,6 +69,8 @@ def test_the_script_scores_the_run_and_both_references(tmp_path, capsys):
     out = json.loads((run / "prey_moves_scripted.json").read_text())
     assert out["scripted"]["closer"] == 0.0 and out["scripted"]["best"] == 1.0
     assert out["ours"]["prey_steps"] > 0 and 0.0 <= out["random"]["closer"] <= 1.0
+    assert out["ours"]["q_spread"] >= out["ours"]["q_lead"] >= 0.0  # a Q network's prey
+    assert "q_lead" not in out["scripted"]
     assert "random" in capsys.readouterr().out
 
 
@@ -72,3 +80,18 @@ def test_a_battle_run_is_a_one_line_error(tmp_path, capsys):
     assert prey_moves.main([str(run)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "\n" not in err
+
+
+def test_value_gaps_measure_how_far_the_farthest_move_trails_the_greedy_one():
+    td = _td([[9, 10], [9, 10]], [0, 0], prey_mask=[True, False])
+    dist, counted = move_distances(td, TABLE, predator_width=2, map_size=28)
+    far = TABLE.moves.index((-2, -1))
+    q = torch.zeros(1, 2, len(TABLE.moves))
+    q[0, 0, TABLE.stay], q[0, 0, far] = 1.0, 0.7  # the greedy move stays, 0.3 above
+    q[0, 0, TABLE.moves.index((1, 0))] = -0.5
+    gaps = move_value_gaps(q, dist, counted)
+    assert gaps["steps"] == 1  # the dead prey does not count
+    assert gaps["lead"] == pytest.approx(0.3) and gaps["spread"] == pytest.approx(1.5)
+    assert gaps["scale"] == pytest.approx(1.0)
+    q[0, 0, far] = 2.0
+    assert move_value_gaps(q, dist, counted)["lead"] == 0.0

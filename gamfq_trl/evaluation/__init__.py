@@ -22,7 +22,7 @@ from .actions import (
 )
 from .attacks import AttackCounts, AttackSpec, attack_counts, attack_rates, attack_specs
 from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
-from .flee import FleeCounts, flee_counts, flee_rates, move_distances
+from .flee import FleeCounts, flee_counts, flee_rates, move_distances, move_value_gaps
 from .formation import spread_trace, team_spread
 from .opponents import (
     OPPONENTS,
@@ -107,6 +107,7 @@ __all__ = [
     "make_opponent",
     "move_distances",
     "move_offsets",
+    "move_value_gaps",
     "outcome_score",
     "paper_elo",
     "paper_elo_match",

@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 from .actions import ActionTable
 from .opponents import block_distance
 
-__all__ = ["FleeCounts", "flee_counts", "flee_rates", "move_distances"]
+__all__ = ["FleeCounts", "flee_counts", "flee_rates", "move_distances", "move_value_gaps"]
 
 
 class FleeCounts(NamedTuple):
@@ -100,6 +100,27 @@ def flee_counts(
         best=int((counted & (chosen >= best)).sum()),
         gap=float((best - chosen)[counted].sum()),
     )
+
+
+def move_value_gaps(q: torch.Tensor, dist: torch.Tensor, counted: torch.Tensor) -> dict[str, float]:
+    """How a Q network ranks the farthest moves: ``q`` ``[..., n, n_moves]`` its action values,
+    ``dist`` and ``counted`` from :func:`move_distances`. Sums over the counted agents (divide
+    by ``steps``): ``lead``, the best allowed move's value minus the best farthest move's (0
+    when a farthest move is greedy); ``spread``, the best allowed move's value minus the
+    worst's; ``scale``, the best allowed move's absolute value."""
+    allowed = dist >= 0
+    farthest = allowed & (dist >= dist.amax(-1, keepdim=True))
+    q = q[..., : dist.shape[-1]].float()
+    best = q.masked_fill(~allowed, float("-inf")).amax(-1)
+    worst = q.masked_fill(~allowed, float("inf")).amin(-1)
+    best_far = q.masked_fill(~farthest, float("-inf")).amax(-1)
+    keep = counted & farthest.any(-1)
+    return {
+        "steps": int(keep.sum()),
+        "lead": float((best - best_far)[keep].sum()),
+        "spread": float((best - worst)[keep].sum()),
+        "scale": float(best[keep].abs().sum()),
+    }
 
 
 def flee_rates(counts: FleeCounts) -> dict[str, float]:
