@@ -139,3 +139,23 @@ def test_the_replay_buffer_holds_the_distance_rewards(tmp_path):
     rewards = storage["_storage"]["_storage"]["next.prey.reward"][:n, :, 0][alive]
     # the env pays an alive prey nothing unless it is hit (-1): the distance reward is positive
     assert (rewards > 0).float().mean() > 0.5 and (rewards <= 0.5).all()
+
+
+def test_group_gamma_sets_one_groups_discount_and_rejects_what_cannot_work(tmp_path):
+    from gamfq_trl.training.train import SelfPlayTraining
+
+    over = ["algo=mfq", "algo.hidden=16", "train.episodes=1", "+algo.group_gamma.prey=0.5"]
+    trainer = SelfPlayTraining(compose_config([*tiny("predator_prey"), *over]), tmp_path / "r")
+    losses = {g: a.loss for g, a in trainer.agents.items()}
+    assert float(losses["prey"].gamma) == 0.5 and float(losses["predator"].gamma) == 0.95
+    assert trainer.discount("prey") == 0.5 and trainer.discount("predator") == 0.95
+    with pytest.raises(ValueError, match=r"algo.group_gamma names \['red'\]"):
+        train(compose_config([*tiny("predator_prey"), "+algo.group_gamma.red=0.5"]), tmp_path / "x")
+    with pytest.raises(ValueError, match=r"train.n_step=3"):
+        bad = ["+algo.group_gamma.prey=0.5", "train.n_step=3"]
+        train(compose_config([*tiny("predator_prey"), *bad]), tmp_path / "y")
+    with pytest.raises(ValueError, match=r"group_gamma.prey"):
+        train(
+            compose_config([*tiny("predator_prey"), "+algo.group_gamma.prey=1.5"]), tmp_path / "z"
+        )
+    assert not any((tmp_path / d).exists() for d in "xyz")

@@ -39,6 +39,9 @@ class QAlgorithmConfig:
         lr_end: if set, the learning rate falls linearly from ``lr`` to ``lr_end`` over the
             run's ``train.episodes`` (``None``: constant).
         gamma: discount.
+        group_gamma: per-group discounts that replace ``gamma`` for the groups named
+            (``algo.group_gamma={prey:0.5}``: a short-sighted prey); empty (default): every
+            group uses ``gamma``.
         tau: soft target-update rate, applied after every mini-batch.
         loss_function: ``smooth_l1`` (Huber), ``l2`` or ``l1``.
         target: ``boltzmann`` (Eq. 17), ``double`` or ``max``.
@@ -63,6 +66,7 @@ class QAlgorithmConfig:
     lr: float = 5e-4
     lr_end: float | None = None
     gamma: float = 0.95
+    group_gamma: dict[str, float] = field(default_factory=dict)
     tau: float = 0.005
     loss_function: str = "smooth_l1"
     target: str = "double"
@@ -85,6 +89,8 @@ class QAlgorithmConfig:
                 "a number in (0, algo.lr] or null",
             )
         _check(0.0 <= self.gamma <= 1.0, "gamma", self.gamma, "in [0, 1]")
+        for group, value in (self.group_gamma or {}).items():
+            _check(0.0 <= value <= 1.0, f"group_gamma.{group}", value, "in [0, 1]")
         _check(0.0 < self.tau <= 1.0, "tau", self.tau, "in (0, 1]")
         _check(
             self.loss_function in ("smooth_l1", "l2", "l1"),
@@ -126,6 +132,11 @@ class QAlgorithmConfig:
             self.reward_scale,
             "null (auto) or a finite number > 0",
         )
+
+
+def group_discount(cfg: QAlgorithmConfig, group: str) -> float:
+    """``group``'s discount: its entry in ``cfg.group_gamma``, else ``cfg.gamma``."""
+    return float((cfg.group_gamma or {}).get(group, cfg.gamma))
 
 
 def resolve_reward_scale(env: Any, cfg: QAlgorithmConfig, group: str | None = None) -> float:

@@ -11,6 +11,7 @@ from gamfq_trl.algorithms.base import (
     QAlgorithmConfig,
     build_trunk,
     finish_agent,
+    group_discount,
     make_selector,
     prev_action_keys,
     resolve_reward_scale,
@@ -52,7 +53,7 @@ def build_q_agent(
     policy = TensorDictSequential({"value_network": value_network, "selector": selector})
     loss = MeanFieldDQNLoss(
         value_network,
-        gamma=cfg.gamma,
+        gamma=group_discount(cfg, group),
         loss_function=cfg.loss_function,
         target=cfg.target,
         selector=selector,

@@ -17,6 +17,7 @@ from gamfq_trl.algorithms.base import (
     QAlgorithmConfig,
     build_trunk,
     finish_agent,
+    group_discount,
     prev_action_keys,
     resolve_reward_scale,
 )
@@ -95,7 +96,7 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
     )
     loss = MeanFieldActorCriticLoss(
         network,
-        gamma=cfg.gamma,
+        gamma=group_discount(cfg, group),
         temperature=cfg.actor_temperature,
         value_coef=cfg.value_coef,
         entropy_coef=cfg.entropy_coef,

@@ -107,15 +107,15 @@ def distance_shaping(
     batch: TensorDictBase,
     task: Any,
     coefs: dict[str, float],
-    gamma: float,
+    gamma: float | dict[str, float],
     dense: dict[str, float] | None = None,
 ) -> TensorDictBase:
     """A shallow copy of ``batch`` whose ``("next", g, "reward")`` ``[*B, n, 1]`` has the
     potential-based term ``gamma * Phi(s') - Phi(s)`` added for every group in ``coefs``
     and the distance reward ``Phi(s')`` for every group in ``dense`` (both from
     :func:`shaping_roles`, each ``Phi`` with its own coefficient; see the module docstring).
-    Both are 0 for agents that were dead when acting. With nothing to add, returns ``batch``
-    itself."""
+    Both are 0 for agents that were dead when acting. ``gamma``: one discount, or one per
+    group (``algo.group_gamma``). With nothing to add, returns ``batch`` itself."""
     dense = dense or {}
     if not coefs and not dense:
         return batch
@@ -137,7 +137,8 @@ def distance_shaping(
             sign = 1.0 if coefs[g] > 0 else -1.0
             before = _group_potential(batch, g, enemy, sizes, cap, sign)
             after = _group_potential(batch.get("next"), g, enemy, sizes, cap, sign)
-            term = term + abs(coefs[g]) * scale * (gamma * after - before)
+            g_gamma = gamma[g] if isinstance(gamma, dict) else gamma
+            term = term + abs(coefs[g]) * scale * (g_gamma * after - before)
         if g in dense:
             sign = 1.0 if dense[g] > 0 else -1.0
             after = _group_potential(batch.get("next"), g, enemy, sizes, cap, sign)

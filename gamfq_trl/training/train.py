@@ -118,8 +118,20 @@ def validate_config(cfg: DictConfig) -> None:
     if t.init_from and not t.resume:
         resolve_init_checkpoint(t.init_from)  # a missing file fails before anything is built
     get_algorithm(cfg.algo.name)
-    make_config(cfg.algo.name, algo_options(cfg))
+    algo = make_config(cfg.algo.name, algo_options(cfg))
     task = make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
+    group_gamma = dict(getattr(algo, "group_gamma", None) or {})
+    unknown = sorted(set(group_gamma) - set(task.groups))
+    if unknown:
+        raise ValueError(
+            f"algo.group_gamma names {unknown}, not groups of task {task.name!r} "
+            f"(groups {list(task.groups)})"
+        )
+    if group_gamma and int(t.n_step) > 1:
+        raise ValueError(
+            f"algo.group_gamma={group_gamma} with train.n_step={t.n_step}: n-step returns use "
+            "one discount; use train.n_step=1"
+        )
     shaping_roles(task, float(t.flee_shaping), float(t.chase_shaping))
     shaping_roles(task, float(t.flee_reward), float(t.chase_reward), kind="reward")
 
@@ -306,12 +318,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
 
 LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
-    "algo": {"share_next_mean_action": False, "gate_warmup": 0.0},
+    "algo": {"share_next_mean_action": False, "gate_warmup": 0.0, "group_gamma": {}},
 }
 """Options added after runs were saved, with the value that reproduces how those runs
 trained: a checkpoint whose config lacks one resumes only with that value
 (``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
-2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18)."""
+2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18; ``algo.group_gamma={}``, before
+2026-12-23)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
@@ -510,11 +523,12 @@ class SelfPlayTraining:
                 opponent = self.pool.opponent if self.pool is not None else None
                 learners = [g for g in self.agents if g != opponent]  # a snapshot does not learn
                 n_step, gamma = int(t.n_step), float(self.cfg.algo.gamma)
+                discounts = {g: self.discount(g) for g in self.agents}
                 # what is learned from: the batch with team-mixed and distance-shaped rewards
                 # (the logs keep the env's own rewards)
                 signal = mix_team_reward(batch, list(self.agents), float(t.team_reward))
                 signal = distance_shaping(
-                    signal, self.base_env.task, self.shaping, gamma, self.distance_reward
+                    signal, self.base_env.task, self.shaping, discounts, self.distance_reward
                 )
                 extend_buffers(self.buffers, self.agents, signal, learners, n_step, gamma)
                 losses = learn(self.agents, signal, self.buffers, self.cfg, counters, learners)
@@ -617,6 +631,11 @@ class SelfPlayTraining:
         for a in self.agents.values():
             a.set_progress(episodes / max(1, int(t.exploration_episodes)))
         set_learning_rate(self.agents, self.cfg.algo, episodes / int(t.episodes))
+
+    def discount(self, group: str) -> float:
+        """``group``'s discount (``algo.group_gamma``, else ``algo.gamma``)."""
+        algo = self.cfg.algo
+        return float((algo.get("group_gamma") or {}).get(group, algo.gamma))
 
     def checkpoint(self, name: str) -> None:
         """Save ``name``; ``last.pt`` also gets the run state (call at a batch boundary)."""
