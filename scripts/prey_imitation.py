@@ -7,7 +7,8 @@ predator-prey (issue 10 point 4).
 The ``scripted`` prey's rule is one line: take the move that ends farthest from the nearest
 predator. This script fits the run's prey network (or, with ``--fresh``, the same
 architecture from new weights) to that rule by supervised learning, on the states its own
-greedy play reaches against the fixed predators (DAgger: play ``--rounds`` worlds for
+greedy play reaches against the fixed predators (``--fit-against self``: against the run's
+own predators, the states of its training; DAgger: play ``--rounds`` worlds for
 ``--horizon`` steps, label every alive prey with its farthest moves, fit, play again). The
 loss is the large-margin loss of learning from demonstrations (Hester et al. 2018, DQfD):
 ``max_a [Q(s, a) + margin * (a not a farthest move)] - max_{a farthest} Q(s, a)``, so the
@@ -20,7 +21,7 @@ steps against the fixed predators (side-swapped face-offs, as ``pp_compare.py``)
 after the fit. If the fitted network gives away no cells and keeps as many prey as the
 ``scripted`` prey do, the prey's observation and network can express fleeing, and what the
 trained prey lack is what reinforcement learning made of them. Writes
-``<RUN>/prey_imitation_<opponent>[_fresh][_<which>].json``; the run's checkpoints are not
+``<RUN>/prey_imitation_<opponent>[_fit_<fit-against>][_fresh][_<which>].json``; the run's checkpoints are not
 touched. Bad input: one-line error, exit 2.
 """
 
@@ -41,6 +42,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("run", help="a predator_prey training run directory")
     p.add_argument("--which", default="final", help="final | best | last | averaged | epNNNNN")
     p.add_argument("--opponent", default="scripted", help="the predators: chaser | scripted")
+    p.add_argument(
+        "--fit-against",
+        default=None,
+        help="whose predators play the states fitted on: chaser | scripted | self (the run's "
+        "own predators, as in its training); default: --opponent",
+    )
     p.add_argument("--fresh", action="store_true", help="fit new weights, not the run's")
     p.add_argument("--iterations", type=int, default=8, help="play-label-fit rounds")
     p.add_argument("--rounds", type=int, default=32, help="worlds played per iteration")
@@ -126,15 +133,18 @@ def main(argv: list[str] | None = None) -> int:
     from gamfq_trl.evaluation.flee import flee_rates
     from gamfq_trl.evaluation.runs import RunError, eval_env_options, load_run
 
+    fit_against = args.fit_against or args.opponent
     try:
-        run = load_run(args.run, args.which, task="predator_prey")
-        predators = load_run(args.opponent)
-        if not predators.is_fixed or args.opponent == "random":
+        if args.opponent not in ("chaser", "scripted"):
             raise RunError(f"--opponent {args.opponent!r}: expected chaser or scripted")
+        if fit_against not in ("chaser", "scripted", "self"):
+            raise RunError(f"--fit-against {fit_against!r}: expected chaser, scripted or self")
+        run = load_run(args.run, args.which, task="predator_prey")
+        predators = run if fit_against == "self" else load_run(fit_against)
     except (RunError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    out: dict = {"run": str(args.run), "which": args.which, **vars(args)}
+    out: dict = {"run": str(args.run), **vars(args), "fit_against": fit_against}
     if args.score_rounds:
         out["kept_before"] = kept_alive(
             run, args.opponent, args.score_rounds, args.horizon, args.seed
@@ -186,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
             run, args.opponent, args.score_rounds, args.horizon, args.seed
         )
         print(f"kept after    {out['kept_after']['mean']:.3f}")
-    suffix = ("_fresh" if args.fresh else "") + ("" if args.which == "final" else f"_{args.which}")
+    suffix = "" if fit_against == args.opponent else f"_fit_{fit_against}"
+    suffix += ("_fresh" if args.fresh else "") + ("" if args.which == "final" else f"_{args.which}")
     path = Path(args.run) / f"prey_imitation_{args.opponent}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")

@@ -69,3 +69,14 @@ def test_an_odd_number_of_face_off_rounds_is_a_usage_error(capsys):
     with pytest.raises(SystemExit):
         prey_imitation.parse_args(["run", "--score-rounds", "3"])
     assert "--score-rounds 3" in capsys.readouterr().err
+
+
+def test_fit_against_self_plays_the_runs_own_predators_and_writes_its_own_file(tmp_path):
+    run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
+    argv = [str(run), "--fit-against", "self", "--iterations", "1", "--rounds", "2"]
+    assert (
+        prey_imitation.main([*argv, "--horizon", "3", "--updates", "2", "--score-rounds", "0"]) == 0
+    )
+    out = json.loads((run / "prey_imitation_scripted_fit_self.json").read_text())
+    assert out["fit_against"] == "self" and "kept_after" not in out
+    assert prey_imitation.main([str(run), "--fit-against", "random"]) == 2
