@@ -68,12 +68,14 @@ SHARED = [o for o in EXACT if "pool" not in o] + ["train.shared_network=true"]
     ids=["sigterm", "sigint", "sigterm-shared-network"],
 )
 def test_signal_saves_a_checkpoint_and_the_resume_is_exact(tmp_path, monkeypatch, signum, opts):
+    # what was installed before (a shell started in the background ignores SIGINT)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     train(compose_config(opts), tmp_path / "full")
     signal_at(monkeypatch, 3, signum)
     with pytest.raises(TrainingInterrupted, match=f"stopped by {signum.name} after episode"):
         train(compose_config(opts), tmp_path / "cut")
     monkeypatch.undo()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert {s: signal.getsignal(s) for s in handlers} == handlers  # handlers restored
     state = read_checkpoint(tmp_path / "cut" / "checkpoints" / "last.pt")
     stopped = state["counters"]["episodes"]
     assert stopped >= 3 and [r["episode"] for r in rows(tmp_path / "cut")] == list(
