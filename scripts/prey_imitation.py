@@ -87,7 +87,7 @@ def play(env, policy, hooks, table, predator_width, map_size, horizon, in_keys):
     moves and the counted mask, and the flee counts of the moves played."""
     from tensordict.nn import set_interaction_type
 
-    from gamfq_trl.evaluation.flee import FleeCounts, flee_counts, move_distances
+    from gamfq_trl.evaluation.flee import FleeCounts, count_moves, move_distances
 
     for hook in hooks:
         hook()
@@ -100,8 +100,8 @@ def play(env, policy, hooks, table, predator_width, map_size, horizon, in_keys):
             dist, count = move_distances(td, table, predator_width, map_size)
             farthest.append(dist >= dist.amax(-1, keepdim=True))
             counted.append(count)
-            td = policy(td)
-            total = total + flee_counts(td, table, predator_width, map_size)
+            td = policy(td)  # acting moves no one: the distances above still hold
+            total = total + count_moves(dist, count, td.get(("prey", "action")), table)
             _, td = env.step_and_maybe_reset(td)
     cat = torch.cat
     return cat(inputs), cat(farthest), cat(counted), total

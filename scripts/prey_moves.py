@@ -48,7 +48,7 @@ def prey_move_rates(run, opponent: str, rounds: int, horizon: int, seed: int) ->
     from gamfq_trl.evaluation.faceoff import eval_env_options, pair_policy
     from gamfq_trl.evaluation.flee import (
         FleeCounts,
-        flee_counts,
+        count_moves,
         flee_rates,
         move_distances,
         move_value_gaps,
@@ -73,10 +73,10 @@ def prey_move_rates(run, opponent: str, rounds: int, horizon: int, seed: int) ->
         td = env.reset()
         for _ in range(horizon):
             td = policy(td)
-            total = total + flee_counts(td, table, predator_width, base.task.map_size)
+            dist, counted = move_distances(td, table, predator_width, base.task.map_size)
+            total = total + count_moves(dist, counted, td.get(("prey", "action")), table)
             q = td.get(("prey", "action_value"), None)
             if q is not None:  # a trained prey: how its values rank the farthest moves
-                dist, counted = move_distances(td, table, predator_width, base.task.map_size)
                 for k, v in move_value_gaps(q, dist, counted).items():
                     gaps[k] += v
             td, root = env.step_and_maybe_reset(td)

@@ -148,7 +148,7 @@ def test_group_gamma_sets_one_groups_discount_and_rejects_what_cannot_work(tmp_p
     trainer = SelfPlayTraining(compose_config([*tiny("predator_prey"), *over]), tmp_path / "r")
     losses = {g: a.loss for g, a in trainer.agents.items()}
     assert float(losses["prey"].gamma) == 0.5 and float(losses["predator"].gamma) == 0.95
-    assert trainer.discount("prey") == 0.5 and trainer.discount("predator") == 0.95
+    assert trainer.discounts["prey"] == 0.5 and trainer.discounts["predator"] == 0.95
     with pytest.raises(ValueError, match=r"algo.group_gamma names \['red'\]"):
         train(compose_config([*tiny("predator_prey"), "+algo.group_gamma.red=0.5"]), tmp_path / "x")
     with pytest.raises(ValueError, match=r"train.n_step=3"):

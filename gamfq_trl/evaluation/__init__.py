@@ -22,7 +22,14 @@ from .actions import (
 )
 from .attacks import AttackCounts, AttackSpec, attack_counts, attack_rates, attack_specs
 from .faceoff import DEFAULT_PP_RULE, FaceoffResult, faceoff, load_faceoff_json
-from .flee import FleeCounts, flee_counts, flee_rates, move_distances, move_value_gaps
+from .flee import (
+    FleeCounts,
+    count_moves,
+    flee_counts,
+    flee_rates,
+    move_distances,
+    move_value_gaps,
+)
 from .formation import spread_trace, team_spread
 from .opponents import (
     OPPONENTS,
@@ -102,6 +109,7 @@ __all__ = [
     "battle_winner",
     "bootstrap_ratings",
     "bradley_terry",
+    "count_moves",
     "flee_counts",
     "flee_rates",
     "make_opponent",

@@ -31,7 +31,14 @@ from tensordict import TensorDictBase
 from .actions import ActionTable
 from .opponents import block_distance
 
-__all__ = ["FleeCounts", "flee_counts", "flee_rates", "move_distances", "move_value_gaps"]
+__all__ = [
+    "FleeCounts",
+    "count_moves",
+    "flee_counts",
+    "flee_rates",
+    "move_distances",
+    "move_value_gaps",
+]
 
 
 class FleeCounts(NamedTuple):
@@ -88,7 +95,15 @@ def flee_counts(
     predators' position and mask, any leading batch shape): see the module docstring and
     :func:`move_distances`."""
     dist, counted = move_distances(td, table, predator_width, map_size, prey, predator)
-    action = td.get((prey, "action")).long()
+    return count_moves(dist, counted, td.get((prey, "action")), table)
+
+
+def count_moves(
+    dist: torch.Tensor, counted: torch.Tensor, action: torch.Tensor, table: ActionTable
+) -> FleeCounts:
+    """:func:`flee_counts` from :func:`move_distances`' output and the prey's ``action``
+    ``[..., n]`` (for callers that also need the distances)."""
+    action = action.long()
     n_moves = len(table.moves)
     chosen = dist.gather(-1, action.clamp(0, n_moves - 1)[..., None])[..., 0]
     now, best = dist[..., table.stay], dist.amax(-1)

@@ -67,40 +67,21 @@ def shaping_roles(task: Any, flee: float, chase: float, kind: str = "shaping") -
 
 
 def _potential(
-    pos: torch.Tensor,
-    alive: torch.Tensor,
-    width: int,
-    enemy_pos: torch.Tensor,
-    enemy_alive: torch.Tensor,
-    enemy_width: int,
-    cap: float,
-    sign: float,
+    root: TensorDictBase, group: str, enemy: str, sizes: dict[str, int], cap: float, sign: float
 ) -> torch.Tensor:
-    """``sign * min(d, cap) / cap`` ``[*B, n]`` to the nearest living enemy (``sign`` +1:
-    flee, -1: chase), with the role's worst value where the agent is dead and its best where
-    no enemy lives."""
-    gap = block_gap(pos[..., :, None, :], width, enemy_pos[..., None, :, :], enemy_width)
+    """``sign * min(d, cap) / cap`` ``[*B, n]`` from each agent of ``group`` to the nearest
+    living ``enemy`` on the positions of ``root`` (``sign`` +1: flee, -1: chase), with the
+    role's worst value where the agent is dead and its best where no enemy lives."""
+    pos, alive = root.get((group, "position")), root.get((group, "mask")).bool()
+    enemy_pos, enemy_alive = root.get((enemy, "position")), root.get((enemy, "mask")).bool()
+    gap = block_gap(
+        pos[..., :, None, :], int(sizes[group]), enemy_pos[..., None, :, :], int(sizes[enemy])
+    )
     gap = gap.masked_fill(~enemy_alive[..., None, :], float("inf")).amin(-1)
     frac = gap.clamp(max=cap) / cap
     frac = frac.masked_fill(~enemy_alive.any(-1, keepdim=True), (1.0 + sign) / 2)
     frac = frac.masked_fill(~alive, (1.0 - sign) / 2)
     return sign * frac
-
-
-def _group_potential(
-    root: TensorDictBase, group: str, enemy: str, sizes: dict[str, int], cap: float, sign: float
-) -> torch.Tensor:
-    """:func:`_potential` of ``group`` against ``enemy`` on the positions of ``root``."""
-    return _potential(
-        root.get((group, "position")),
-        root.get((group, "mask")).bool(),
-        int(sizes[group]),
-        root.get((enemy, "position")),
-        root.get((enemy, "mask")).bool(),
-        int(sizes[enemy]),
-        cap,
-        sign,
-    )
 
 
 def distance_shaping(
@@ -135,13 +116,13 @@ def distance_shaping(
         term = torch.zeros(acting.shape, device=acting.device)
         if g in coefs:
             sign = 1.0 if coefs[g] > 0 else -1.0
-            before = _group_potential(batch, g, enemy, sizes, cap, sign)
-            after = _group_potential(batch.get("next"), g, enemy, sizes, cap, sign)
+            before = _potential(batch, g, enemy, sizes, cap, sign)
+            after = _potential(batch.get("next"), g, enemy, sizes, cap, sign)
             g_gamma = gamma[g] if isinstance(gamma, dict) else gamma
             term = term + abs(coefs[g]) * scale * (g_gamma * after - before)
         if g in dense:
             sign = 1.0 if dense[g] > 0 else -1.0
-            after = _group_potential(batch.get("next"), g, enemy, sizes, cap, sign)
+            after = _potential(batch.get("next"), g, enemy, sizes, cap, sign)
             term = term + abs(dense[g]) * scale * after
         term = term.masked_fill(~acting, 0.0).unsqueeze(-1)
         reward = batch.get(("next", g, "reward"))

@@ -30,6 +30,7 @@ from torchrl.envs import Compose, TransformedEnv
 from tqdm.auto import tqdm
 
 from gamfq_trl.algorithms import GroupAgent, build_agent, get_algorithm, make_config
+from gamfq_trl.algorithms.base import group_discount
 from gamfq_trl.envs import make_env, make_task
 from gamfq_trl.training.checkpoint import (
     CHECKPOINT_DIR,
@@ -429,6 +430,8 @@ class SelfPlayTraining:
             self.base_env.task, float(t.flee_reward), float(t.chase_reward), kind="reward"
         )
         agents = build_agents(self.base_env, cfg, device)
+        # each group's discount (algo.group_gamma, else algo.gamma), for the shaping terms
+        self.discounts = {g: group_discount(cfg.algo, g) for g in agents}
         if use_shared_network(cfg):
             agents = share_network(agents, self.base_env)
         self.agents = agents
@@ -523,12 +526,11 @@ class SelfPlayTraining:
                 opponent = self.pool.opponent if self.pool is not None else None
                 learners = [g for g in self.agents if g != opponent]  # a snapshot does not learn
                 n_step, gamma = int(t.n_step), float(self.cfg.algo.gamma)
-                discounts = {g: self.discount(g) for g in self.agents}
                 # what is learned from: the batch with team-mixed and distance-shaped rewards
                 # (the logs keep the env's own rewards)
                 signal = mix_team_reward(batch, list(self.agents), float(t.team_reward))
                 signal = distance_shaping(
-                    signal, self.base_env.task, self.shaping, discounts, self.distance_reward
+                    signal, self.base_env.task, self.shaping, self.discounts, self.distance_reward
                 )
                 extend_buffers(self.buffers, self.agents, signal, learners, n_step, gamma)
                 losses = learn(self.agents, signal, self.buffers, self.cfg, counters, learners)
@@ -631,11 +633,6 @@ class SelfPlayTraining:
         for a in self.agents.values():
             a.set_progress(episodes / max(1, int(t.exploration_episodes)))
         set_learning_rate(self.agents, self.cfg.algo, episodes / int(t.episodes))
-
-    def discount(self, group: str) -> float:
-        """``group``'s discount (``algo.group_gamma``, else ``algo.gamma``)."""
-        algo = self.cfg.algo
-        return float((algo.get("group_gamma") or {}).get(group, algo.gamma))
 
     def checkpoint(self, name: str) -> None:
         """Save ``name``; ``last.pt`` also gets the run state (call at a batch boundary)."""
