@@ -159,3 +159,26 @@ def test_group_gamma_sets_one_groups_discount_and_rejects_what_cannot_work(tmp_p
             compose_config([*tiny("predator_prey"), "+algo.group_gamma.prey=1.5"]), tmp_path / "z"
         )
     assert not any((tmp_path / d).exists() for d in "xyz")
+
+
+def test_group_epsilon_end_sets_one_groups_exploration_floor_and_rejects_what_cannot_work(
+    tmp_path,
+):
+    from gamfq_trl.training.train import SelfPlayTraining
+
+    over = ["algo=mfq", "algo.hidden=16", "train.episodes=1", "+algo.group_epsilon_end.prey=0.3"]
+    trainer = SelfPlayTraining(compose_config([*tiny("predator_prey"), *over]), tmp_path / "r")
+    trainer.counters["episodes"] = 10**6  # past the schedule: every group sits at its floor
+    trainer.set_progress()
+    eps = {g: a.selector.epsilon for g, a in trainer.agents.items()}
+    assert eps["prey"] == pytest.approx(0.3) and eps["predator"] == pytest.approx(0.05)
+    with pytest.raises(ValueError, match=r"algo.group_epsilon_end names \['red'\]"):
+        bad = ["+algo.group_epsilon_end.red=0.3"]
+        train(compose_config([*tiny("predator_prey"), *bad]), tmp_path / "x")
+    with pytest.raises(ValueError, match=r"group_epsilon_end.prey"):
+        bad = ["+algo.group_epsilon_end.prey=-0.1"]
+        train(compose_config([*tiny("predator_prey"), *bad]), tmp_path / "y")
+    with pytest.raises(ValueError, match=r"one selector plays for both"):
+        bad = ["+algo.group_epsilon_end.red=0.3", "train.shared_network=true"]
+        train(compose_config([*tiny("battle"), *bad]), tmp_path / "z")
+    assert not any((tmp_path / d).exists() for d in "xyz")

@@ -49,6 +49,10 @@ class QAlgorithmConfig:
             decaying temperature relative to the spread of Q; see
             ``gamfq_trl.modules.exploration``).
         epsilon_start, epsilon_end: epsilon-uniform mixing schedule.
+        group_epsilon_end: per-group values that replace ``epsilon_end`` for the groups
+            named (``+algo.group_epsilon_end.prey=0.3``: prey that keep trying every move);
+            empty (default): every group decays to ``epsilon_end``. MFAC's actor samples
+            from its own softmax and uses neither.
         grad_clip: max gradient norm.
         reward_scale: rewards are multiplied by this in the TD target; ``None`` (default):
             one over the largest event reward the group can receive (the kill reward on
@@ -74,6 +78,7 @@ class QAlgorithmConfig:
     temperature_end: float = 0.0
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
+    group_epsilon_end: dict[str, float] = field(default_factory=dict)
     grad_clip: float = 10.0
     reward_scale: float | None = None
 
@@ -119,6 +124,8 @@ class QAlgorithmConfig:
         for name in ("epsilon_start", "epsilon_end"):
             val = getattr(self, name)
             _check(0.0 <= val <= 1.0, name, val, "in [0, 1]")
+        for group, value in (self.group_epsilon_end or {}).items():
+            _check(0.0 <= value <= 1.0, f"group_epsilon_end.{group}", value, "in [0, 1]")
         _check(
             math.isfinite(self.grad_clip) and self.grad_clip > 0,
             "grad_clip",
@@ -249,7 +256,7 @@ def make_selector(group: str, cfg: QAlgorithmConfig) -> BoltzmannActionSelector:
         temperature_start=cfg.temperature_start,
         temperature_end=cfg.temperature_end,
         epsilon_start=cfg.epsilon_start,
-        epsilon_end=cfg.epsilon_end,
+        epsilon_end=float((cfg.group_epsilon_end or {}).get(group, cfg.epsilon_end)),
     )
 
 

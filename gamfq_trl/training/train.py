@@ -122,16 +122,24 @@ def validate_config(cfg: DictConfig) -> None:
     algo = make_config(cfg.algo.name, algo_options(cfg))
     task = make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
     group_gamma = dict(getattr(algo, "group_gamma", None) or {})
-    unknown = sorted(set(group_gamma) - set(task.groups))
-    if unknown:
-        raise ValueError(
-            f"algo.group_gamma names {unknown}, not groups of task {task.name!r} "
-            f"(groups {list(task.groups)})"
-        )
+    for option in ("group_gamma", "group_epsilon_end"):
+        unknown = sorted(set(getattr(algo, option, None) or {}) - set(task.groups))
+        if unknown:
+            raise ValueError(
+                f"algo.{option} names {unknown}, not groups of task {task.name!r} "
+                f"(groups {list(task.groups)})"
+            )
     if group_gamma and int(t.n_step) > 1:
         raise ValueError(
             f"algo.group_gamma={group_gamma} with train.n_step={t.n_step}: n-step returns use "
             "one discount; use train.n_step=1"
+        )
+    group_epsilon = dict(getattr(algo, "group_epsilon_end", None) or {})
+    if group_epsilon and use_shared_network(cfg):
+        raise ValueError(
+            f"algo.group_epsilon_end={group_epsilon} with a network shared by both groups "
+            "(train.shared_network, on by default for battle tasks): one selector plays for "
+            "both; use algo.epsilon_end or train.shared_network=false"
         )
     shaping_roles(task, float(t.flee_shaping), float(t.chase_shaping))
     shaping_roles(task, float(t.flee_reward), float(t.chase_reward), kind="reward")
@@ -319,13 +327,18 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
 
 LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
-    "algo": {"share_next_mean_action": False, "gate_warmup": 0.0, "group_gamma": {}},
+    "algo": {
+        "share_next_mean_action": False,
+        "gate_warmup": 0.0,
+        "group_gamma": {},
+        "group_epsilon_end": {},
+    },
 }
 """Options added after runs were saved, with the value that reproduces how those runs
 trained: a checkpoint whose config lacks one resumes only with that value
 (``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
 2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18; ``algo.group_gamma={}``, before
-2026-12-23)."""
+2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
