@@ -9,6 +9,14 @@ prey hold out against the fixed predators (``steps_our_prey_hold_out`` vs
 
     python scripts/pp_compare.py RUN [--opponent scripted] [--rounds 100] [--horizon T]
 
+``--opponent`` may also be another run's directory (its final networks): the "fixed" figures
+are then that run's own predators against its own prey, so ``--opponent RUN`` (the run
+itself) gives what the run's prey keep against the predators they trained with, and
+``--opponent OTHER_RUN`` shows whether a run's teams hold up against another seed's (a team
+that beats the ``scripted`` one only against its own training partner has learned that
+partner, not the task; docs/learning.md). Such files are named
+``pp_compare_run-<parent>-<name>...json``.
+
 ``--horizon T`` ends every round after T steps (``max_steps=T``; the observation does not
 depend on it): the fractions then compare what each team catches, or keeps alive, within T
 steps, which still separates the teams when the fixed predators catch every prey of a full
@@ -36,7 +44,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run", help="a predator_prey training run directory")
     p.add_argument("--which", default="final", help="final | best | last | averaged | epNNNNN")
-    p.add_argument("--opponent", default="scripted", help="chaser | scripted | random")
+    p.add_argument(
+        "--opponent",
+        default="scripted",
+        help="chaser | scripted | random | a predator_prey run directory (its final networks)",
+    )
     p.add_argument("--rounds", type=int, default=100, help="rounds per face-off (both halves)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
@@ -82,6 +94,15 @@ def predator_lengths(records: list[dict], predator_side: str) -> list[float]:
     return out
 
 
+def opponent_label(opponent: str) -> str:
+    """The opponent's part of the output file name: a fixed team's name, or
+    ``run-<parent>-<name>`` for a run directory."""
+    if opponent in ("random", "chaser", "scripted"):
+        return opponent
+    parts = Path(opponent).resolve().parts[-2:]
+    return "run-" + "-".join(parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Play the three face-offs and print the comparison."""
     args = parse_args(argv)
@@ -91,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         run = load_run(args.run, args.which, task="predator_prey")
+        opponent = load_run(args.opponent, task="predator_prey")
     except (RunError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -98,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     horizon = {} if args.horizon is None else {"max_steps": args.horizon}
     ours = faceoff(
         run,
-        args.opponent,
+        opponent,
         rounds=args.rounds,
         seed=args.seed,
         progress=False,
@@ -106,8 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     fixed_options = {k: v for k, v in run.env_options.items() if k != "view_grid"}
     fixed = faceoff(
-        args.opponent,
-        args.opponent,
+        opponent,
+        opponent,
         rounds=args.rounds,
         seed=args.seed,
         progress=False,
@@ -145,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     suffix = "" if args.horizon is None else f"_h{args.horizon}"
     if args.which != "final":  # a snapshot's figures do not overwrite the final networks'
         suffix = f"_{args.which}{suffix}"
-    path = Path(args.run) / f"pp_compare_{args.opponent}{suffix}.json"
+    path = Path(args.run) / f"pp_compare_{opponent_label(args.opponent)}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")
     return 0

@@ -67,3 +67,29 @@ def test_a_snapshots_figures_go_to_their_own_file(tmp_path):
     out = json.loads((run / "pp_compare_scripted_last_h2.json").read_text())
     assert out["which"] == "last" and out["horizon"] == 2
     assert not (run / "pp_compare_scripted_h2.json").exists()
+
+
+def test_a_run_can_be_the_opponent_itself_the_fixed_figures_are_then_its_own(tmp_path):
+    run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
+    assert pp.main([str(run), "--rounds", "4", "--horizon", "3", "--opponent", str(run)]) == 0
+    label = pp.opponent_label(str(run))
+    assert label == f"run-{run.parent.name}-pp"
+    out = json.loads((run / f"pp_compare_{label}_h3.json").read_text())
+    # run against itself twice with one seed: the "fixed" face-off replays the same rounds,
+    # so its prey figure pools exactly the two halves seen from our side
+    kept, caught, fixed = (
+        out[k] for k in ("kept_by_our_prey", "caught_by_our_predators", "kept_by_fixed_prey")
+    )
+    pooled = (kept["mean"] * kept["n"] + (1 - caught["mean"]) * caught["n"]) / fixed["n"]
+    assert fixed["n"] == kept["n"] + caught["n"] == 4
+    assert fixed["mean"] == pytest.approx(pooled)
+    assert pp.opponent_label("scripted") == "scripted"
+
+
+def test_an_opponent_run_of_another_task_is_a_one_line_error(tmp_path, capsys):
+    pp_run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
+    battle = _train(tmp_path / "battle", "mfq")
+    capsys.readouterr()  # the trainings' progress bars
+    assert pp.main([str(pp_run), "--rounds", "2", "--opponent", str(battle)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "\n" not in err
