@@ -148,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         "which": args.which,
         "opponent": args.opponent,
         "horizon": ours.env_options.get("max_steps"),
+        "rounds": args.rounds,
+        "seed": args.seed,
         "caught_by_our_predators": mean_ci(caught_ours),
         "caught_by_fixed_predators": mean_ci(caught_fixed),
         "kept_by_our_prey": mean_ci(kept_ours),
@@ -161,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         # (the same fixed-vs-fixed rounds as above, seen from the prey's side)
         "steps_our_prey_hold_out": mean_ci(predator_lengths(ours.records, "side2")),
     }
-    for key in list(out)[4:]:
+    for key in [k for k, v in out.items() if isinstance(v, dict)]:
         v = out[key]
         print(f"{key:28s} {v['mean']:.3f} (95% {v['low']:.3f}-{v['high']:.3f}, n={v['n']})")
     suffix = "" if args.horizon is None else f"_h{args.horizon}"
