@@ -386,3 +386,20 @@ def test_a_run_saved_before_an_option_existed_resumes_with_its_legacy_value(tmp_
     assert "algo.gate_warmup=0.0" in str(err.value) and "\n" not in str(err.value)
     train(compose_config(more), tmp_path / "x")
     assert [r["episode"] for r in rows(run_dir)] == [1, 2]
+
+
+def test_an_option_missing_from_the_saved_config_is_named_even_where_ours_is_none(tmp_path):
+    """An option the checkpoint lacks (and no legacy value covers) differs from ours even
+    when ours is ``None``: the one-line error names it instead of an empty list."""
+    opts = [*TINY, *SMALL_NETS, "algo=gamfq", "train.episodes=1"]
+    run_dir = tmp_path / "run"
+    train(compose_config(opts), run_dir)
+    last = run_dir / "checkpoints" / "last.pt"
+    state = read_checkpoint(last)
+    assert state["config"]["algo"]["reward_scale"] is None
+    del state["config"]["algo"]["reward_scale"]
+    torch.save(state, last)
+    more = [*opts[:-1], "train.episodes=2", f"train.resume={run_dir}"]
+    with pytest.raises(ValueError, match=r"differs from this run's in reward_scale;") as err:
+        train(compose_config(more), tmp_path / "x")
+    assert "algo.reward_scale='<not set>'" in str(err.value)

@@ -332,13 +332,15 @@ LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
         "gate_warmup": 0.0,
         "group_gamma": {},
         "group_epsilon_end": {},
+        "view_hidden": None,
     },
 }
 """Options added after runs were saved, with the value that reproduces how those runs
 trained: a checkpoint whose config lacks one resumes only with that value
 (``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
 2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18; ``algo.group_gamma={}``, before
-2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24)."""
+2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24; ``algo.view_hidden=null`` (twice
+``algo.hidden``), before 2026-12-23)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
@@ -357,8 +359,11 @@ def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | 
         theirs = {**LEGACY_OPTIONS.get(key, {}), **saved[key]}
         theirs = {k: v for k, v in theirs.items() if k in mine or k in saved[key]}
         if theirs != mine:
-            diff = sorted(k for k in {*mine, *theirs} if mine.get(k) != theirs.get(k))
-            shown = ", ".join(f"{key}.{k}={theirs.get(k)!r}" for k in diff[:4])
+            missing = "<not set>"  # an option one side lacks differs even where the other is None
+            diff = sorted(
+                k for k in {*mine, *theirs} if mine.get(k, missing) != theirs.get(k, missing)
+            )
+            shown = ", ".join(f"{key}.{k}={theirs.get(k, missing)!r}" for k in diff[:4])
             raise ValueError(
                 f"train.resume={run_dir}: its {key} config differs from this run's in "
                 f"{', '.join(diff)}; resume with the same {key} options (it ran with {shown})"
