@@ -25,7 +25,8 @@ round (on our predator-prey they do so in ~14 steps).
 Face-off win rates say little on this task (prey cannot attack, so predators never die and
 the side-swapped rate caps at 0.5; README "Evaluation"). Prints means with 95% intervals
 (normal approximation over rounds) and writes ``<RUN>/pp_compare_<opponent>.json``
-(``..._<which>`` for ``--which`` other than ``final``, then ``_h<T>`` with ``--horizon``).
+(``..._<which>`` for ``--which`` other than ``final``, then ``_h<T>`` with ``--horizon``, then
+``_seed<N>`` for ``--seed`` other than 0; the file records ``rounds`` and ``seed``).
 """
 
 from __future__ import annotations
@@ -169,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     suffix = "" if args.horizon is None else f"_h{args.horizon}"
     if args.which != "final":  # a snapshot's figures do not overwrite the final networks'
         suffix = f"_{args.which}{suffix}"
+    if args.seed != 0:  # nor do another evaluation seed's
+        suffix += f"_seed{args.seed}"
     path = Path(args.run) / f"pp_compare_{opponent_label(args.opponent)}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")

@@ -93,3 +93,11 @@ def test_an_opponent_run_of_another_task_is_a_one_line_error(tmp_path, capsys):
     assert pp.main([str(pp_run), "--rounds", "2", "--opponent", str(battle)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "\n" not in err
+
+
+def test_another_eval_seed_goes_to_its_own_file_and_is_recorded(tmp_path):
+    run = _train(tmp_path / "pp", "mfq", task="predator_prey", n_predator=4, n_prey=4)
+    assert pp.main([str(run), "--rounds", "2", "--horizon", "2", "--seed", "3"]) == 0
+    out = json.loads((run / "pp_compare_scripted_h2_seed3.json").read_text())
+    assert (out["seed"], out["rounds"]) == (3, 2)
+    assert not (run / "pp_compare_scripted_h2.json").exists()
