@@ -121,9 +121,12 @@ def validate_config(cfg: DictConfig) -> None:
     get_algorithm(cfg.algo.name)
     algo = make_config(cfg.algo.name, algo_options(cfg))
     task = make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
-    group_gamma = dict(getattr(algo, "group_gamma", None) or {})
-    for option in ("group_gamma", "group_epsilon_end"):
-        unknown = sorted(set(getattr(algo, option, None) or {}) - set(task.groups))
+    per_group = {
+        o: dict(getattr(algo, o, None) or {}) for o in ("group_gamma", "group_epsilon_end")
+    }
+    group_gamma, group_epsilon = per_group["group_gamma"], per_group["group_epsilon_end"]
+    for option, values in per_group.items():
+        unknown = sorted(set(values) - set(task.groups))
         if unknown:
             raise ValueError(
                 f"algo.{option} names {unknown}, not groups of task {task.name!r} "
@@ -134,7 +137,6 @@ def validate_config(cfg: DictConfig) -> None:
             f"algo.group_gamma={group_gamma} with train.n_step={t.n_step}: n-step returns use "
             "one discount; use train.n_step=1"
         )
-    group_epsilon = dict(getattr(algo, "group_epsilon_end", None) or {})
     if group_epsilon and use_shared_network(cfg):
         raise ValueError(
             f"algo.group_epsilon_end={group_epsilon} with a network shared by both groups "
