@@ -106,3 +106,80 @@ def test_bad_keep_gains_options(tmp_path, override, pattern):
     cfg = compose_config([*TINY, override])
     with pytest.raises(ValueError, match=pattern):
         train(cfg, tmp_path / "run")
+
+
+def _snapshot_run(tmp_path, name="lineage"):
+    cfg = compose_config([*TINY, *SMALL, "train.snapshot_every=1"])
+    train(cfg, tmp_path / name)
+    return tmp_path / name
+
+
+def test_pool_from_plays_other_runs_from_the_first_batch(tmp_path):
+    other = _snapshot_run(tmp_path)
+    cfg = compose_config(
+        [
+            *TINY,
+            *SMALL,
+            "seed=1",
+            "train.pool_probability=1.0",
+            f"train.pool_from=[{other}]",  # opponent_pool=0: only the other run's snapshots
+        ]
+    )
+    train(cfg, tmp_path / "run")
+    records = read_episode_log(tmp_path / "run" / "episodes.jsonl")
+    assert records[0]["snapshot_opponent"] in {"red", "blue"}  # no own snapshot needed
+    state = read_checkpoint(tmp_path / "run" / "checkpoints" / "final.pt")
+    assert all(len(s) == 0 for s in state["pool"].values())  # fixed members are not saved
+
+
+def test_pool_members_are_the_other_runs_target_weights(tmp_path):
+    from gamfq_trl.training.pool_from import pool_checkpoints, pool_members
+    from gamfq_trl.training.train import SelfPlayTraining
+
+    other = _snapshot_run(tmp_path)
+    files = pool_checkpoints([other, other / "checkpoints" / "final.pt"])
+    assert [f.name for f in files] == ["ep00001.pt", "ep00002.pt", "final.pt"]
+    cfg = compose_config([*TINY, *SMALL, "seed=1"])
+    run = SelfPlayTraining(cfg, tmp_path / "run")
+    members = pool_members(files, lambda: run._fresh_agents(torch.device("cpu")), "battle", "gamfq")
+    assert {g: len(m) for g, m in members.items()} == {"red": 3, "blue": 3}
+    saved = read_checkpoint(files[-1])["groups"]["red"]["loss"]
+    policy = members["red"][-1]
+    online = [k for k in saved if k.startswith("q_network_params.")]
+    assert online
+    matched = 0
+    for key, value in policy.items():  # every network weight the policy holds is the target's
+        for k in online:
+            suffix = k[len("q_network_params.") :]
+            if key.endswith(suffix) and value.shape == saved[k].shape:
+                torch.testing.assert_close(value, saved["target_" + k])
+                assert not torch.equal(saved[k], saved["target_" + k])
+                matched += 1
+                break
+    assert matched
+
+
+@pytest.mark.parametrize(
+    ("change", "pattern"),
+    [
+        ("path", "pool_from has '.*nowhere': expected a .pt checkpoint or a run directory"),
+        ("algo", "is a mfq run on battle; this run trains gamfq on battle"),
+        ("shape", "networks do not fit this run's"),
+    ],
+)
+def test_bad_pool_from(tmp_path, change, pattern):
+    other = _snapshot_run(tmp_path)
+    entry, overrides = other, list(SMALL)
+    if change == "path":
+        entry = tmp_path / "nowhere"
+    elif change == "algo":
+        state = read_checkpoint(other / "checkpoints" / "final.pt")
+        state["config"]["algo"]["name"] = "mfq"
+        entry = tmp_path / "mfq.pt"
+        torch.save(state, entry)
+    else:
+        overrides = ["algo.hidden=8", "algo.gat_hidden=16"]
+    cfg = compose_config([*TINY, *overrides, f"train.pool_from=[{entry}]"])
+    with pytest.raises(ValueError, match=pattern):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoints" / "last.pt").exists()

@@ -44,6 +44,10 @@ class TrainConfig:
         pool_every: episodes between snapshots.
         pool_probability: chance that a collector batch is played against a snapshot (the
             group played by the snapshot does not learn from that batch).
+        pool_from: other runs' checkpoints (``.pt`` files, or run directories for all their
+            ``epNNNNN.pt`` snapshots) whose policies join the pool as fixed members for the
+            whole run, e.g. another seed's lineage (works with ``opponent_pool=0`` too); see
+            :mod:`gamfq_trl.training.pool_from`.
         snapshot_every: episodes between small policy snapshots ``checkpoints/epNNNNN.pt``
             (networks and optimizers, no run state; 0: none), to score a run's learning curve
             afterwards against any opponent (``scripts/faceoff.py RUN OPP --which ep00100``).
@@ -99,6 +103,7 @@ class TrainConfig:
     opponent_pool: int = 0
     pool_every: int = 20
     pool_probability: float = 0.5
+    pool_from: list[str] = field(default_factory=list)
     shared_network: bool | None = None
     joint_acting: bool = False
     n_step: int = 1

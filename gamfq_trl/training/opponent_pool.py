@@ -1,6 +1,7 @@
 """An opponent pool for self-play: past snapshots of each group's policy, sampled as the
 opponent of the other group so that a policy keeps beating earlier strategies (NOTES §7: plain
-self-play drifts and at times collapses)."""
+self-play drifts and at times collapses). Snapshots of other runs (``train.pool_from``, e.g.
+another seed's lineage) can join them as fixed members; see :mod:`gamfq_trl.training.pool_from`."""
 
 from __future__ import annotations
 
@@ -62,6 +63,9 @@ class OpponentPool:
         size: snapshots kept per group.
         probability: chance that a batch is played against a snapshot (else self-play).
         rng: a seeded ``random.Random``.
+        fixed: group -> policy states that stay in the pool for the whole run (other runs'
+            snapshots, ``train.pool_from``), drawn alongside the own snapshots; with them
+            ``size`` may be 0 (only fixed members).
     """
 
     def __init__(
@@ -70,13 +74,19 @@ class OpponentPool:
         size: int,
         probability: float,
         rng: random.Random,
+        fixed: dict[str, list[dict[str, Any]]] | None = None,
     ) -> None:
-        if size < 1:
+        fixed = {g: list(states) for g, states in (fixed or {}).items() if states}
+        unknown = sorted(set(fixed) - set(policies))
+        if unknown:
+            raise ValueError(f"fixed pool members for unknown group(s) {unknown}")
+        if size < (0 if fixed else 1):
             raise ValueError(f"train.opponent_pool={size} must be >= 1 to enable the pool")
         if not 0.0 <= probability <= 1.0:
             raise ValueError(f"train.pool_probability={probability} must be in [0, 1]")
         self.policies = policies
         self.snapshots: dict[str, deque] = {g: deque(maxlen=size) for g in policies}
+        self.fixed = fixed
         self.probability = probability
         self.rng = rng
         self.opponent: str | None = None
@@ -92,17 +102,19 @@ class OpponentPool:
         for pol in self.policies.values():
             pol.use_snapshot = False
         self.opponent = None
-        ready = [g for g, snaps in self.snapshots.items() if snaps]
+        members = {g: [*self.snapshots[g], *self.fixed.get(g, [])] for g in self.policies}
+        ready = [g for g, states in members.items() if states]
         if ready and self.rng.random() < self.probability:
             g = self.rng.choice(ready)
             pol = self.policies[g]
-            pol.frozen.load_state_dict(self.rng.choice(list(self.snapshots[g])))
+            pol.frozen.load_state_dict(self.rng.choice(members[g]))
             pol.use_snapshot = True
             self.opponent = g
         return self.opponent
 
     def state_dict(self) -> dict[str, Any]:
-        """Snapshots, for checkpoints."""
+        """The own snapshots, for checkpoints (the fixed members are read again from their
+        files when a run resumes)."""
         return {g: list(s) for g, s in self.snapshots.items()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:

@@ -45,6 +45,7 @@ from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
 from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.nstep import n_step_transitions
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
+from gamfq_trl.training.pool_from import pool_checkpoints, pool_members
 from gamfq_trl.training.run_state import (
     StopSignals,
     TrainingInterrupted,
@@ -98,6 +99,8 @@ def validate_config(cfg: DictConfig) -> None:
             f"train.eval_rounds={t.eval_rounds} must be >= 2 (both sides) and "
             f"train.eval_num_envs={t.eval_num_envs} >= 1"
         )
+    if t.pool_from:
+        pool_checkpoints(list(t.pool_from))  # a missing entry fails before anything is built
     if int(t.opponent_pool) and int(t.pool_every) < 1:
         raise ValueError(f"train.pool_every={t.pool_every} must be >= 1")
     if int(t.average_last) and not int(t.snapshot_every):
@@ -462,10 +465,16 @@ class SelfPlayTraining:
             env = TransformedEnv(env, Compose(*[p.clone() for p in primers]))
         self.acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
         self.pool = None
-        if int(t.opponent_pool) > 0:
+        if int(t.opponent_pool) > 0 or t.pool_from:
+            fixed = pool_members(
+                pool_checkpoints(list(t.pool_from or [])),
+                lambda: self._fresh_agents(device),
+                self.base_env.task.name,
+                cfg.algo.name,
+            )
             rng = random.Random(cfg.seed)
             self.pool = OpponentPool(
-                self.acting, int(t.opponent_pool), float(t.pool_probability), rng
+                self.acting, int(t.opponent_pool), float(t.pool_probability), rng, fixed
             )
 
         self.counters: dict[str, Any] = {"episodes": 0, "env_steps": 0, "updates": 0}
@@ -505,6 +514,11 @@ class SelfPlayTraining:
         self.start = time.time()
         if resume_state is not None:
             self._restore(resume_state)
+
+    def _fresh_agents(self, device: torch.device) -> dict[str, GroupAgent]:
+        """Agents shaped as this run's (network shared or not), for loading other runs into."""
+        agents = build_agents(self.base_env, self.cfg, device)
+        return share_network(agents, self.base_env) if use_shared_network(self.cfg) else agents
 
     def _restore(self, state: dict[str, Any]) -> None:
         """The resumed run's loop state (worlds, buffers, collector, ...) and RNG states."""
