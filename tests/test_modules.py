@@ -552,3 +552,24 @@ def test_gat_and_attention_without_any_neighbour(estimator):
         assert out[G, key].shape == (2, 5, 3) and (out[G, key] == 0).all()
     (out[G, "node_feature"].sum() + out[G, "gate_logit"].sum()).backward()
     assert msg.grad is not None
+
+
+def test_dueling_q_head_is_a_value_plus_centred_advantages():
+    from gamfq_trl.modules import QHead
+
+    torch.manual_seed(0)
+    td = TensorDict(
+        {"red": {"hidden": torch.randn(3, 4, 8), "mean_action": torch.rand(3, 4, 5)}}, [3]
+    )
+    plain, dueling = QHead(8, 5, 16, group="red"), QHead(8, 5, 16, group="red", dueling=True)
+    last = dueling.module.net[-1]
+    assert last.out_features == 6 and plain.module.net[-1].out_features == 5
+    q = dueling(td.clone())["red", "action_value"]
+    assert q.shape == (3, 4, 5)
+    raw = dueling.module.net(td["red", "hidden"], td["red", "mean_action"])
+    # the mean over actions is the value output; the differences are the advantages'
+    torch.testing.assert_close(q.mean(-1), raw[..., -1])
+    torch.testing.assert_close(q - q[..., :1], raw[..., :-1] - raw[..., :1])
+    with torch.no_grad():  # moving the value output moves every action's Q alike
+        last.bias[-1] += 1.0
+    torch.testing.assert_close(dueling(td.clone())["red", "action_value"], q + 1.0)

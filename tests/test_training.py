@@ -366,3 +366,24 @@ def test_resume_of_a_run_saved_before_an_option_existed(tmp_path):
         train(compose_config([*base, "algo.share_next_mean_action=true"]), run_dir)
     train(compose_config(base), run_dir)  # the default is the value it trained with
     assert len(read_episode_log(run_dir / "episodes.jsonl")) == 3
+
+
+@pytest.mark.parametrize("algo", ["gamfq", "mfac"])
+def test_dueling_option_builds_a_dueling_head_and_trains(tmp_path, algo):
+    from gamfq_trl.algorithms import build_agent
+    from gamfq_trl.envs import make_env
+    from gamfq_trl.modules import QHead
+    from gamfq_trl.training.train import algo_options
+
+    env = make_env(task="battle", map_size=16, n_red=3, n_blue=3, view_grid=True)
+    heads = {}
+    for flag in (False, True):
+        cfg = compose_config([*TINY, f"algo={algo}", "algo.hidden=16", f"algo.dueling={flag}"])
+        agent = build_agent(algo, env, "red", algo_options(cfg))
+        (head,) = [m for m in agent.value_network.modules() if type(m) is QHead]
+        heads[flag] = head.module.dueling
+    assert heads == {False: False, True: True}
+    cfg = compose_config([*TINY, f"algo={algo}", "algo.hidden=16", "algo.dueling=true"])
+    train(cfg, tmp_path / "run")
+    state = read_checkpoint(tmp_path / "run" / "checkpoints" / "final.pt")
+    assert state["config"]["algo"]["dueling"] is True

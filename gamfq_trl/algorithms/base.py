@@ -53,6 +53,8 @@ class QAlgorithmConfig:
             named (``+algo.group_epsilon_end.prey=0.3``: prey that keep trying every move);
             empty (default): every group decays to ``epsilon_end``. MFAC's actor samples
             from its own softmax and uses neither.
+        dueling: a dueling Q head (state value plus mean-centred advantages; see
+            :class:`~gamfq_trl.modules.QHead`); off (default): one output per action.
         grad_clip: max gradient norm.
         reward_scale: rewards are multiplied by this in the TD target; ``None`` (default):
             one over the largest event reward the group can receive (the kill reward on
@@ -79,6 +81,7 @@ class QAlgorithmConfig:
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     group_epsilon_end: dict[str, float] = field(default_factory=dict)
+    dueling: bool = False
     grad_clip: float = 10.0
     reward_scale: float | None = None
 

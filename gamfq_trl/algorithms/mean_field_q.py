@@ -47,6 +47,7 @@ def build_q_agent(
         group=group,
         state_key=state_key,
         mean_action=use_mean_action,
+        dueling=cfg.dueling,
     )
     value_network = TensorDictSequential({**trunk, **mean_action_modules, "q_head": head})
     selector = make_selector(group, cfg)

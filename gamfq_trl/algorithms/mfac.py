@@ -83,7 +83,14 @@ def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
                 state_key=state_key,
                 detach_state=cfg.actor_detach_state,
             ),
-            "q_head": QHead(cfg.hidden, n_actions, cfg.hidden, group=group, state_key=state_key),
+            "q_head": QHead(
+                cfg.hidden,
+                n_actions,
+                cfg.hidden,
+                group=group,
+                state_key=state_key,
+                dueling=cfg.dueling,
+            ),
         }
     )
     # the actor's own softmax is the exploration: a fixed temperature, no schedule

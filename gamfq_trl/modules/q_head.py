@@ -13,16 +13,25 @@ class _QNet(nn.Module):
     """torchrl's ``MLP`` over the concatenated inputs (same layers, initial weights and
     outputs as the hand-written MLP it replaced: measured). The wrapper only keeps the
     parameter keys checkpoints hold (``q_head.module.net.0.weight``). With ``detach_state``
-    the first input (the agent state) is detached: the gradient stops at these layers."""
+    the first input (the agent state) is detached: the gradient stops at these layers. With
+    ``dueling`` the last layer has one more output, the state value ``V``, and the others are
+    advantages centred on their mean: ``Q = V + A - mean(A)`` (Wang et al. 2016)."""
 
     def __init__(
-        self, in_dim: int, hidden: int, n_actions: int, layers: int, detach_state: bool = False
+        self,
+        in_dim: int,
+        hidden: int,
+        n_actions: int,
+        layers: int,
+        detach_state: bool = False,
+        dueling: bool = False,
     ):
         super().__init__()
         self.detach_state = detach_state
+        self.dueling = dueling
         self.net = MLP(
             in_features=in_dim,
-            out_features=n_actions,
+            out_features=n_actions + int(dueling),
             depth=layers - 1,
             num_cells=hidden,
             activation_class=nn.ReLU,
@@ -32,7 +41,11 @@ class _QNet(nn.Module):
         """Q values ``[*B, n, A]`` of the state joined with ``rest`` (the mean action)."""
         if self.detach_state:
             state = state.detach()
-        return self.net(state, *rest)  # MLP concatenates several inputs on the last dim
+        out = self.net(state, *rest)  # MLP concatenates several inputs on the last dim
+        if not self.dueling:
+            return out
+        advantage, value = out[..., :-1], out[..., -1:]
+        return value + advantage - advantage.mean(-1, keepdim=True)
 
 
 class QHead(TensorDictModule):
@@ -46,6 +59,9 @@ class QHead(TensorDictModule):
         detach_state: read a detached copy of the state: this head's loss then trains its own
             layers only, not the trunk that wrote the state (MFAC's actor, see
             :class:`~gamfq_trl.modules.ActorHead`).
+        dueling: split the last layer into a state value and action advantages centred on
+            their mean (dueling networks, Wang et al. 2016: for states where many actions
+            have nearly the same value, such as a prey's moves).
 
     Reads ``(group, "hidden")`` [and ``(group, "mean_action")``]; writes
     ``(group, "action_value")`` ``[*B, n, A]``.
@@ -72,13 +88,14 @@ class QHead(TensorDictModule):
         state_key: NestedKey | None = None,
         out_key: NestedKey | None = None,
         detach_state: bool = False,
+        dueling: bool = False,
     ) -> None:
         in_keys = [state_key or (group, "hidden")]
         if mean_action:
             in_keys.append((group, "mean_action"))
         in_dim = state_dim + (n_actions if mean_action else 0)
         super().__init__(
-            _QNet(in_dim, hidden, n_actions, layers, detach_state),
+            _QNet(in_dim, hidden, n_actions, layers, detach_state, dueling),
             in_keys=in_keys,
             out_keys=[out_key or (group, "action_value")],
         )

@@ -338,14 +338,15 @@ LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
         "group_gamma": {},
         "group_epsilon_end": {},
         "view_hidden": None,
+        "dueling": False,
     },
 }
 """Options added after runs were saved, with the value that reproduces how those runs
 trained: a checkpoint whose config lacks one resumes only with that value
 (``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
 2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18; ``algo.group_gamma={}``, before
-2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24; ``algo.view_hidden=null`` (twice
-``algo.hidden``), before 2026-12-23)."""
+2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24; ``algo.dueling=false``, added on
+2026-12-24; ``algo.view_hidden=null`` (twice ``algo.hidden``), before 2026-12-23)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
