@@ -183,3 +183,21 @@ def test_bad_pool_from(tmp_path, change, pattern):
     with pytest.raises(ValueError, match=pattern):
         train(cfg, tmp_path / "run")
     assert not (tmp_path / "run" / "checkpoints" / "last.pt").exists()
+
+
+def test_a_pool_run_resumed_without_the_pool_plays_the_live_policies(tmp_path):
+    from gamfq_trl.training.train import SelfPlayTraining
+
+    other = _snapshot_run(tmp_path)
+    pool = ["train.pool_probability=1.0", f"train.pool_from=[{other}]", "seed=1"]
+    train(compose_config([*TINY, *SMALL, *pool]), tmp_path / "run")
+    saved = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert any(a["use_snapshot"] for a in saved["run"]["acting"].values())
+    resumed = SelfPlayTraining(
+        compose_config(
+            [*TINY, *SMALL, "seed=1", "train.episodes=3", f"train.resume={tmp_path / 'run'}"]
+        ),
+        tmp_path / "ignored",
+    )
+    assert resumed.pool is None
+    assert not any(p.use_snapshot for p in resumed.acting.values())

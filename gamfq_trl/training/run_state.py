@@ -85,7 +85,9 @@ def restore_run_state(
     collector._iter = state["collector"]["iter"]
     vars(tracker).update(copy.deepcopy(state["tracker"]))
     for g, p in acting.items():
-        p.use_snapshot = state["acting"][g]["use_snapshot"]
+        # resumed without a pool (train.opponent_pool=0, no pool_from): nothing would ever
+        # switch a saved snapshot opponent back to the live policy
+        p.use_snapshot = state["acting"][g]["use_snapshot"] and pool is not None
         p.frozen.load_state_dict(named_keys(state["acting"][g]["frozen"], p.frozen.state_dict()))
     if state["buffers"] is not None:
         for g, b in buffers.items():  # checkpoints load on the CPU: back to the storage device
