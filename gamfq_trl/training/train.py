@@ -453,11 +453,9 @@ class SelfPlayTraining:
         self.distance_reward = shaping_roles(
             self.base_env.task, float(t.flee_reward), float(t.chase_reward), kind="reward"
         )
-        agents = build_agents(self.base_env, cfg, device)
+        agents = self._fresh_agents(device)
         # each group's discount (algo.group_gamma, else algo.gamma), for the shaping terms
         self.discounts = {g: group_discount(cfg.algo, g) for g in agents}
-        if use_shared_network(cfg):
-            agents = share_network(agents, self.base_env)
         self.agents = agents
         primers = [p for a in agents.values() for p in a.primers]
         # clones: the env expands its primers' specs to its batch, the agents keep pristine ones
@@ -517,7 +515,8 @@ class SelfPlayTraining:
             self._restore(resume_state)
 
     def _fresh_agents(self, device: torch.device) -> dict[str, GroupAgent]:
-        """Agents shaped as this run's (network shared or not), for loading other runs into."""
+        """New agents as this run's are built (the network shared or not): the run's own, and
+        the ones other runs' checkpoints are loaded into (``train.pool_from``)."""
         agents = build_agents(self.base_env, self.cfg, device)
         return share_network(agents, self.base_env) if use_shared_network(self.cfg) else agents
 
