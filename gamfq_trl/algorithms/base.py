@@ -55,6 +55,13 @@ class QAlgorithmConfig:
             from its own softmax and uses neither.
         dueling: a dueling Q head (state value plus mean-centred advantages; see
             :class:`~gamfq_trl.modules.QHead`); off (default): one output per action.
+        advantage_learning: the action-gap coefficient ``alpha`` in ``[0, 1)`` of the TD
+            target (Bellemare et al. 2016; :class:`~gamfq_trl.objectives.MeanFieldDQNLoss`):
+            every non-greedy action's gap to the greedy one grows by ``1 / (1 - alpha)``;
+            0 (default): the plain target. Q-learning methods only (MFAC rejects it).
+        group_advantage_learning: per-group values that replace ``advantage_learning`` for
+            the groups named (``+algo.group_advantage_learning.prey=0.9``); empty (default):
+            every group uses ``advantage_learning``.
         grad_clip: max gradient norm.
         reward_scale: rewards are multiplied by this in the TD target; ``None`` (default):
             one over the largest event reward the group can receive (the kill reward on
@@ -82,6 +89,8 @@ class QAlgorithmConfig:
     epsilon_end: float = 0.05
     group_epsilon_end: dict[str, float] = field(default_factory=dict)
     dueling: bool = False
+    advantage_learning: float = 0.0
+    group_advantage_learning: dict[str, float] = field(default_factory=dict)
     grad_clip: float = 10.0
     reward_scale: float | None = None
 
@@ -129,6 +138,12 @@ class QAlgorithmConfig:
             _check(0.0 <= val <= 1.0, name, val, "in [0, 1]")
         for group, value in (self.group_epsilon_end or {}).items():
             _check(0.0 <= value <= 1.0, f"group_epsilon_end.{group}", value, "in [0, 1]")
+        gaps = {"advantage_learning": self.advantage_learning}
+        gaps.update(
+            {f"group_advantage_learning.{g}": v for g, v in self.group_advantage_learning.items()}
+        )
+        for name, value in gaps.items():
+            _check(0.0 <= value < 1.0, name, value, "in [0, 1)")
         _check(
             math.isfinite(self.grad_clip) and self.grad_clip > 0,
             "grad_clip",
@@ -147,6 +162,12 @@ class QAlgorithmConfig:
 def group_discount(cfg: QAlgorithmConfig, group: str) -> float:
     """``group``'s discount: its entry in ``cfg.group_gamma``, else ``cfg.gamma``."""
     return float((cfg.group_gamma or {}).get(group, cfg.gamma))
+
+
+def group_advantage_learning(cfg: QAlgorithmConfig, group: str) -> float:
+    """``group``'s action-gap coefficient: its entry in ``cfg.group_advantage_learning``,
+    else ``cfg.advantage_learning``."""
+    return float((cfg.group_advantage_learning or {}).get(group, cfg.advantage_learning))
 
 
 def resolve_reward_scale(env: Any, cfg: QAlgorithmConfig, group: str | None = None) -> float:

@@ -11,6 +11,7 @@ from gamfq_trl.algorithms.base import (
     QAlgorithmConfig,
     build_trunk,
     finish_agent,
+    group_advantage_learning,
     group_discount,
     make_selector,
     prev_action_keys,
@@ -59,6 +60,7 @@ def build_q_agent(
         target=cfg.target,
         selector=selector,
         reward_scale=resolve_reward_scale(env, cfg, group),
+        advantage_learning=group_advantage_learning(cfg, group),
         group=group,
         # the online pass on s' takes the target's draw of a~' (MeanFieldDQNLoss): the same
         # loss, cheaper, where the mean action is a parameter-free function of the

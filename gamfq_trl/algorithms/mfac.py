@@ -57,6 +57,17 @@ class MFACConfig(QAlgorithmConfig):
     actor_detach_state: bool = True
     n_step: int = 16
 
+    def __post_init__(self) -> None:
+        """The shared checks, and no action-gap term: MFAC's critic has no greedy target."""
+        super().__post_init__()
+        gaps = {g: v for g, v in self.group_advantage_learning.items() if v}
+        if self.advantage_learning or gaps:
+            value = self.advantage_learning or gaps
+            raise ValueError(
+                f"algo.advantage_learning={value!r} is not allowed with algo=mfac (its critic "
+                "learns the actor's values, not a greedy target); it must be 0"
+            )
+
 
 def build(env: Any, group: str, cfg: MFACConfig) -> GroupAgent:
     """Build the MFAC agent of ``group``."""

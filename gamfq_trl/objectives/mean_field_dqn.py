@@ -232,6 +232,13 @@ class MeanFieldDQNLoss(GroupLoss):
       score-function estimator the gate then keeps its initial keep probabilities while the
       teammates' actions are still mostly random.
 
+    ``advantage_learning = alpha > 0`` (Bellemare et al. 2016, "Increasing the action gap"):
+    the target becomes ``y - alpha (max_b Q(s, b) - Q(s, a))``, with ``Q(s, .)`` the online
+    pass on ``s`` (detached; the paper reads the target network, which would cost a third
+    network pass here). Its fixed point keeps the greedy action and value of ``Q*`` and
+    multiplies every other action's gap to it by ``1 / (1 - alpha)``, so the ranking of the
+    actions is robust to small errors of the regression; 0 (default): the plain TD target.
+
     Args:
         q_network: a TensorDictModule writing ``action_value`` ``[*B, n, A]``.
         gamma: discount (0.95 in the paper).
@@ -254,6 +261,7 @@ class MeanFieldDQNLoss(GroupLoss):
             action cannot be taken as given (:func:`network_given`).
         share_next_mean_action: the online pass on ``s'`` takes the target pass's ``a~'``
             (above).
+        advantage_learning: the action-gap coefficient ``alpha`` in ``[0, 1)`` (above).
         group: sets the default keys to ``(group, ...)``.
 
     Example:
@@ -343,6 +351,7 @@ class MeanFieldDQNLoss(GroupLoss):
         gate_warmup: float = 0.0,
         reuse_mean_action: bool = False,
         share_next_mean_action: bool = False,
+        advantage_learning: float = 0.0,
         group: str | None = None,
     ) -> None:
         super().__init__()
@@ -358,6 +367,9 @@ class MeanFieldDQNLoss(GroupLoss):
             raise ValueError("gate_prior_coef and gate_score_coef must be >= 0")
         if not gate_warmup >= 0.0:
             raise ValueError(f"gate_warmup={gate_warmup} must be >= 0")
+        if not 0.0 <= advantage_learning < 1.0:
+            raise ValueError(f"advantage_learning={advantage_learning} must be in [0, 1)")
+        self.advantage_learning = float(advantage_learning)
         self.delay_value = delay_value
         self.gate_prior_coef = gate_prior_coef
         self.gate_prior = gate_prior
@@ -538,6 +550,12 @@ class MeanFieldDQNLoss(GroupLoss):
             if discount is not None:
                 view.set(("next", keys.discount), discount)
             target = self.value_estimator.value_estimate(view, next_value=value)
+            if self.advantage_learning > 0:
+                # advantage learning (Bellemare et al. 2016): y - alpha (max_b Q(s, b) - Q(s, a)).
+                # Q_k is the online pass on s (detached) rather than a third, target pass
+                target = target - self.advantage_learning * (
+                    q.detach().max(-1, keepdim=True).values - chosen.detach()
+                )
         mask = tensordict.get(self.tensor_keys.mask).unsqueeze(-1)
         tensordict.set(
             self.tensor_keys.priority, (chosen - target).detach().pow(2) * mask, inplace=True

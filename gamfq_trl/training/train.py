@@ -125,7 +125,8 @@ def validate_config(cfg: DictConfig) -> None:
     algo = make_config(cfg.algo.name, algo_options(cfg))
     task = make_task(**env_options(cfg))  # the env options (NaN rewards, agents that do not fit)
     per_group = {
-        o: dict(getattr(algo, o, None) or {}) for o in ("group_gamma", "group_epsilon_end")
+        o: dict(getattr(algo, o, None) or {})
+        for o in ("group_gamma", "group_epsilon_end", "group_advantage_learning")
     }
     group_gamma, group_epsilon = per_group["group_gamma"], per_group["group_epsilon_end"]
     for option, values in per_group.items():
@@ -145,6 +146,13 @@ def validate_config(cfg: DictConfig) -> None:
             f"algo.group_epsilon_end={group_epsilon} with a network shared by both groups "
             "(train.shared_network, on by default for battle tasks): one selector plays for "
             "both; use algo.epsilon_end or train.shared_network=false"
+        )
+    group_gaps = per_group["group_advantage_learning"]
+    if group_gaps and use_shared_network(cfg):
+        raise ValueError(
+            f"algo.group_advantage_learning={group_gaps} with a network shared by both groups "
+            "(train.shared_network): one loss learns for both; use algo.advantage_learning "
+            "or train.shared_network=false"
         )
     shaping_roles(task, float(t.flee_shaping), float(t.chase_shaping))
     shaping_roles(task, float(t.flee_reward), float(t.chase_reward), kind="reward")
@@ -339,6 +347,8 @@ LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
         "group_epsilon_end": {},
         "view_hidden": None,
         "dueling": False,
+        "advantage_learning": 0.0,
+        "group_advantage_learning": {},
     },
 }
 """Options added after runs were saved, with the value that reproduces how those runs
@@ -346,7 +356,8 @@ trained: a checkpoint whose config lacks one resumes only with that value
 (``algo.share_next_mean_action=false``, the default, for a GAMFQ run started before
 2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18; ``algo.group_gamma={}``, before
 2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24; ``algo.dueling=false``, added on
-2026-12-24; ``algo.view_hidden=null`` (twice ``algo.hidden``), before 2026-12-23)."""
+2026-12-24; ``algo.advantage_learning=0`` and ``algo.group_advantage_learning={}``, added on
+2026-12-24 (session 32); ``algo.view_hidden=null`` (twice ``algo.hidden``), before 2026-12-23)."""
 
 
 def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | None]:
