@@ -3,7 +3,7 @@
     python scripts/faceoff.py RUN1 RUN2 --rounds 100 --which final --out results/
 
 Prints a summary table and writes ``<out>/faceoff_<name1>_vs_<name2>.json`` and ``.csv``
-(per-round records). Bad input fails with a one-line error and exit code 2 before any
+(per-round records; ``faceoff_<name1>_<which>_vs_...`` for a ``--which`` other than ``final``). Bad input fails with a one-line error and exit code 2 before any
 round is played.
 """
 
@@ -135,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(result.format_summary())
     out = Path(args.out)
-    stem = f"faceoff_{slug(s1.label)}_vs_{slug(s2.label)}"
+    # a snapshot's (or best/last/...) figures get their own files; the final's keep the plain name
+    tag = "" if args.which == "final" else f"_{slug(args.which)}"
+    stem = f"faceoff_{slug(s1.label)}{tag}_vs_{slug(s2.label)}"
     js = result.to_json(out / f"{stem}.json")
     cs = result.to_csv(out / f"{stem}.csv")
     print(f"wrote {js} and {cs}")

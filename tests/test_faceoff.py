@@ -243,6 +243,16 @@ def test_faceoff_cli_env_overrides(runs: dict[str, Path], tmp_path: Path, capsys
     assert _script("faceoff").reward_note({"max_steps": 10}) is None
 
 
+def test_faceoff_cli_snapshot_gets_its_own_files(runs: dict[str, Path], tmp_path: Path) -> None:
+    # scoring a snapshot after the final must not overwrite the final's figures
+    cli = _script("faceoff")
+    args = [str(runs["mfq"]), "chaser", "--rounds", "2", "--no-progress", "--out", str(tmp_path)]
+    assert cli.main(args) == 0
+    assert cli.main([*args, "--which", "last"]) == 0
+    names = sorted(p.name for p in tmp_path.glob("*.json"))
+    assert len(names) == 2 and sum("_last_vs_" in n for n in names) == 1, names
+
+
 def test_round_robin_three_entries(runs: dict[str, Path], tmp_path: Path) -> None:
     t = round_robin(
         [runs["gamfq"], runs["mfq"], "scripted"],
