@@ -141,3 +141,26 @@ def test_a_tiny_run_trains_with_it_and_records_it(tmp_path):
     train(cfg, tmp_path / "run")
     state = read_checkpoint(tmp_path / "run" / "checkpoints" / "final.pt")
     assert state["config"]["algo"]["advantage_learning"] == 0.9
+
+
+def test_per_group_reads_each_groups_override_else_the_shared_value():
+    from gamfq_trl.algorithms.base import QAlgorithmConfig, make_selector, per_group
+
+    cfg = QAlgorithmConfig(
+        gamma=0.9,
+        group_gamma={"prey": 0.5},
+        epsilon_end=0.05,
+        group_epsilon_end={"prey": 0.3},
+        advantage_learning=0.1,
+        group_advantage_learning={"prey": 0.9},
+    )
+    for name, shared, prey in (
+        ("gamma", 0.9, 0.5),
+        ("epsilon_end", 0.05, 0.3),
+        ("advantage_learning", 0.1, 0.9),
+    ):
+        assert per_group(cfg, name, "prey") == pytest.approx(prey)
+        assert per_group(cfg, name, "predator") == pytest.approx(shared)
+    # the selector's (temperature_start, temperature_end, epsilon_start, epsilon_end)
+    assert make_selector("prey", cfg).schedule[3] == pytest.approx(0.3)
+    assert make_selector("predator", cfg).schedule[3] == pytest.approx(0.05)

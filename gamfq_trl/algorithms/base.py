@@ -159,15 +159,21 @@ class QAlgorithmConfig:
         )
 
 
+def per_group(cfg: QAlgorithmConfig, name: str, group: str) -> float:
+    """``group``'s value of the option ``name`` (``gamma``, ``epsilon_end``,
+    ``advantage_learning``): its entry in ``cfg.group_<name>``, else ``cfg.<name>``."""
+    return float((getattr(cfg, f"group_{name}") or {}).get(group, getattr(cfg, name)))
+
+
 def group_discount(cfg: QAlgorithmConfig, group: str) -> float:
     """``group``'s discount: its entry in ``cfg.group_gamma``, else ``cfg.gamma``."""
-    return float((cfg.group_gamma or {}).get(group, cfg.gamma))
+    return per_group(cfg, "gamma", group)
 
 
 def group_advantage_learning(cfg: QAlgorithmConfig, group: str) -> float:
     """``group``'s action-gap coefficient: its entry in ``cfg.group_advantage_learning``,
     else ``cfg.advantage_learning``."""
-    return float((cfg.group_advantage_learning or {}).get(group, cfg.advantage_learning))
+    return per_group(cfg, "advantage_learning", group)
 
 
 def resolve_reward_scale(env: Any, cfg: QAlgorithmConfig, group: str | None = None) -> float:
@@ -280,7 +286,7 @@ def make_selector(group: str, cfg: QAlgorithmConfig) -> BoltzmannActionSelector:
         temperature_start=cfg.temperature_start,
         temperature_end=cfg.temperature_end,
         epsilon_start=cfg.epsilon_start,
-        epsilon_end=float((cfg.group_epsilon_end or {}).get(group, cfg.epsilon_end)),
+        epsilon_end=per_group(cfg, "epsilon_end", group),
     )
 
 
