@@ -3,8 +3,8 @@
     python scripts/faceoff.py RUN1 RUN2 --rounds 100 --which final --out results/
 
 Prints a summary table and writes ``<out>/faceoff_<name1>_vs_<name2>.json`` and ``.csv``
-(per-round records; ``faceoff_<name1>_<which>_vs_...`` for a ``--which`` other than ``final``). Bad input fails with a one-line error and exit code 2 before any
-round is played.
+(per-round records; ``faceoff_<name1>_<which>_vs_...`` for a ``--which`` other than
+``final``). Bad input fails with a one-line error and exit code 2 before any round is played.
 """
 
 from __future__ import annotations
