@@ -75,7 +75,8 @@ RECIPE = [
     "algo.temperature_end=0",
     "train.shared_network=true",
     "train.batch_size=20",
-    "env.kill_reward=5",
+    "env.attack_opponent_reward=0.2",  # MAgent2's; battle's default is 0.5 since 2026-12-24
+    "env.kill_reward=5",  # last: learning_kill200 replaces it
 ]
 STUDY_BASE: dict[str, list[str]] = {
     "learning": [*RECIPE, "train.episodes=150"],

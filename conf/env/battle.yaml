@@ -16,4 +16,4 @@ kill_reward: 5.0         # training default: MAgent2's built-in battle value (do
 step_reward: -0.005     # reward every step
 dead_penalty: -0.1      # reward on dying
 attack_penalty: -0.1    # reward for any attack (attacking empty cells)
-attack_opponent_reward: 0.2  # extra reward for attacking an enemy
+attack_opponent_reward: 0.5  # extra reward for attacking an enemy. Training default (docs/learning.md "A larger per-hit reward"); MAgent2 and the paper pay 0.2
