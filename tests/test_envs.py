@@ -790,13 +790,14 @@ def test_battle_training_default_pays_a_hit_more_than_magent2():
     hits (no kill yet: hp 10, damage 2) pays each attacker the step, attack and hit rewards."""
     from conftest import compose_config
 
-    assert compose_config(["env=battle"]).env.attack_opponent_reward == 0.5
+    hydra_default = compose_config(["env=battle"]).env.attack_opponent_reward
+    assert hydra_default == 0.5
     assert compose_config(["env=battle_gathering"]).env.attack_opponent_reward == 0.2
 
     def first_volley(**rewards) -> torch.Tensor:
         roll = _fight(_Fight(map_size=12, n_red=4, n_blue=5, seed=0, **rewards), 1)
         return roll["next", "red", "reward"][0, 0, :, 0]
 
-    magent2, default = first_volley(), first_volley(attack_opponent_reward=0.5)
+    magent2, default = first_volley(), first_volley(attack_opponent_reward=hydra_default)
     assert magent2 == pytest.approx([-0.005 - 0.1 + 0.2] * 4, abs=1e-5)
     assert default == pytest.approx([-0.005 - 0.1 + 0.5] * 4, abs=1e-5)
