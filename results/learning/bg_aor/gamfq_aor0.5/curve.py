@@ -10,9 +10,8 @@ for f in sorted(glob.glob("snapshots/*.json")) + sorted(glob.glob("faceoff_*.jso
         d = json.load(fh)
     s = d["summary"]
     seed = re.search(r"_s(\d+)", d["path1"]).group(1)
-    episode = (d["which"] or "final").replace("ep", "").lstrip("0") or "final"
-    if episode == "final":
-        episode = "400 (final)"
+    which = d["which"] or "final"
+    episode = str(int(which[2:])) if which.startswith("ep") else "400 (final)"
     rows.append(
         (
             int(seed),
