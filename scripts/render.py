@@ -57,11 +57,18 @@ def record_round(
     from tensordict.nn import TensorDictSequential, set_interaction_type
 
     from gamfq_trl.envs import make_env
-    from gamfq_trl.evaluation.faceoff import _side_radius, _transformed, apply_group_radius
+    from gamfq_trl.evaluation.faceoff import (
+        _side_radius,
+        _side_slot_order,
+        _transformed,
+        apply_group_radius,
+        apply_group_slot_order,
+    )
 
     base = make_env(task, **{**task_options, "num_envs": 1, "seed": seed})
     ga, gb = base.group_names[:2]
     apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
+    apply_group_slot_order(base, {ga: _side_slot_order(side_a), gb: _side_slot_order(side_b)})
     gen = torch.Generator().manual_seed(seed)
     pol_a, prim_a = side_a.group_policy(base, ga, gen)
     pol_b, prim_b = side_b.group_policy(base, gb, gen)

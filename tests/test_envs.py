@@ -511,12 +511,13 @@ def test_step_and_maybe_reset_matches_envbase():
 
 
 # ---------------------------------------------------------------- compiled features vs numpy spec
-def _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id):
+def _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id, order="column"):
     """fill_group over each group of a synthetic state, concatenated along the agent dim."""
-    from gamfq_trl.envs.features import fill_group
+    from gamfq_trl.envs.features import fill_group, slot_ranks
 
     pos, alive, hp, prev, last_rew, team = state
     B, N = prev.shape
+    rank, unrank = slot_ranks(list(groups), len(team) - N, order)
     out = {}
     lo = 0
     for gid, (n, R) in enumerate(zip(groups, radius)):
@@ -533,7 +534,8 @@ def _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id):
         rest = [np.empty((B, n, 1), np.float32)] + [np.empty((B, n, 1), bool) for _ in range(3)]
         r = np.float32(R)
         fill_group(
-            pos, alive, hp, prev, last_rew, team, lo, hi, gid, food_id, r, np.float32(1) / r,
+            pos, alive, hp, prev, last_rew, team, rank[gid], unrank[gid], lo, hi, gid, food_id,
+            r, np.float32(1) / r,
             *nb, a_max, np.float32(1 / 9), np.float32(1 / 200), False,
             np.zeros((1, 1), np.float32), np.zeros((1, 1), bool), np.zeros(1, bool),
             np.zeros(1, bool), *arrays.values(), *rest,
@@ -545,13 +547,14 @@ def _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id):
     return {key: np.concatenate(v, 1) for key, v in out.items()}
 
 
+@pytest.mark.parametrize("order", ["column", "ego"])
 @pytest.mark.parametrize("neighborhood", ["team", "all"])
 @pytest.mark.parametrize("k", [3, 20])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fill_group_matches_numpy_reference(neighborhood, k, seed):
+def test_fill_group_matches_numpy_reference(order, neighborhood, k, seed):
     """The compiled kernel equals the plain-numpy specification on random crowded states
     (dead agents and eaten food, distance ties, K below and above the number of entities)."""
-    from gamfq_trl.envs.features import reference_features
+    from gamfq_trl.envs.features import reference_features, slot_ranks
 
     rng = np.random.default_rng(seed)
     B, groups, n_food, a_max = 3, (5, 7), 4, 6
@@ -564,7 +567,7 @@ def test_fill_group_matches_numpy_reference(neighborhood, k, seed):
     last_rew = rng.normal(size=(B, N)).astype(np.float32)
     team = np.repeat(np.arange(3), [*groups, n_food]).astype(np.int64)
     state = (pos, alive, hp, prev, last_rew, team)
-    got = _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id=2)
+    got = _kernel_leaves(state, groups, radius, k, a_max, neighborhood, food_id=2, order=order)
     row_R = np.repeat(np.array(radius, np.float32), groups)
     if neighborhood == "team":
         nb_lo, nb_hi = np.repeat([0, 5], groups), np.repeat([5, N], groups)
@@ -572,7 +575,7 @@ def test_fill_group_matches_numpy_reference(neighborhood, k, seed):
         nb_lo, nb_hi = np.zeros(N, np.int64), np.full(N, N)
     want = reference_features(
         pos, alive, hp, prev, last_rew, team, 2, N, row_R, nb_lo, nb_hi, k, a_max,
-        np.float32(1 / 9), np.float32(1 / 200),
+        np.float32(1 / 9), np.float32(1 / 200), slot_ranks(list(groups), n_food, order),
     )  # fmt: skip
     assert got["neighbor_mask"].any() and (~got["neighbor_mask"]).any()
     assert got["observation"][..., 4 + a_max :: 7].any()  # some observation slots are filled
@@ -584,6 +587,7 @@ def test_fill_group_matches_numpy_reference(neighborhood, k, seed):
     "task, opts",
     [
         ("battle_gathering", {}),
+        ("battle_gathering", dict(slot_order="ego")),
         ("predator_prey", dict(map_size=16, n_predator=12, n_prey=6)),
         ("battle", dict(neighborhood="all", radius=4)),
     ],
@@ -613,6 +617,7 @@ def test_env_output_matches_numpy_reference(task, opts):
             s["position"], s["alive"], s["hp"], env._prev, env._last_rew, env._team, len(sizes),
             N, row_R, nb_lo, nb_hi, env._K, env._A, np.float32(1 / (env.task.map_size - 1)),
             np.float32(1 / env.task.reward_scale),
+            tuple(np.stack([r[g] for g in env.group_names]) for r in (env._rank, env._unrank)),
         )  # fmt: skip
         for key, v in want.items():
             got = torch.cat([td["next", g, key] for g in env.group_names], 1).numpy()
@@ -802,3 +807,57 @@ def test_battle_training_default_pays_a_hit_more_than_magent2():
     magent2, default = first_volley(), first_volley(attack_opponent_reward=hydra_default)
     assert magent2 == pytest.approx([-0.005 - 0.1 + 0.2] * 4, abs=1e-5)
     assert default == pytest.approx([-0.005 - 0.1 + 0.5] * 4, abs=1e-5)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ego_slot_order_makes_mirror_states_look_alike(seed):
+    """With ``slot_order="ego"`` a red agent's observation of a state equals the blue agent's
+    observation of the state with the two teams swapped (one network shared by both teams
+    reads the same input); with ``"column"`` crowded states with distance ties break that."""
+    from gamfq_trl.envs.features import reference_features, slot_ranks
+
+    rng = np.random.default_rng(seed)
+    B, n, n_food, k, a_max = 4, 8, 5, 4, 6
+    N, M = 2 * n, 2 * n + n_food
+    alive = rng.random((B, M)) < 0.9
+    pos = np.where(alive[..., None], rng.integers(0, 6, (B, M, 2)), -1).astype(np.int64)
+    hp = np.where(alive, rng.random((B, M)), 0.0).astype(np.float32)
+    prev = np.where(alive[:, :N], rng.integers(0, a_max, (B, N)), -1).astype(np.int64)
+    last_rew = rng.normal(size=(B, N)).astype(np.float32)
+    team = np.repeat(np.arange(3), [n, n, n_food]).astype(np.int64)
+    swap = np.concatenate([np.arange(n, N), np.arange(n), np.arange(N, M)])  # blue, red, food
+    nb_lo, nb_hi = np.repeat([0, n], n), np.repeat([n, N], n)
+    consts = (team, 2, N, np.full(N, 6, np.float32), nb_lo, nb_hi, k, a_max)
+    scales = (np.float32(1 / 9), np.float32(1 / 200))
+
+    def leaves(order, perm):
+        p, a, h = pos[:, perm], alive[:, perm], hp[:, perm]
+        ranks = slot_ranks([n, n], n_food, order)
+        return reference_features(
+            p, a, h, prev[:, perm[:N]], last_rew[:, perm[:N]], *consts, *scales, ranks
+        )
+
+    for order, alike in (("ego", True), ("column", False)):
+        plain, swapped = leaves(order, np.arange(M)), leaves(order, swap)
+        for key in ("observation", "neighbor_index", "neighbor_mask"):
+            same = np.array_equal(plain[key][:, :n], swapped[key][:, n:]) and np.array_equal(
+                plain[key][:, n:], swapped[key][:, :n]
+            )
+            if alike or key == "observation":
+                assert same == alike, (order, key)
+
+
+def test_slot_order_option_is_checked_and_settable_per_group():
+    """A bad ``slot_order`` is a one-line error; ``set_group_slot_order`` changes one team's
+    observation slots and leaves the other team's as they were."""
+    with pytest.raises(ValueError, match="slot_order='mirror' is not allowed"):
+        make_env("battle", slot_order="mirror")
+    opts = dict(map_size=12, n_red=16, n_blue=16, num_envs=2, seed=3, max_neighbors=8)
+    plain, ego = make_env("battle", **opts), make_env("battle", **opts)
+    ego.set_group_slot_order("red", "ego")
+    with pytest.raises(ValueError, match="slot_order='x' is not allowed"):
+        ego.set_group_slot_order("red", "x")
+    a, b = plain.reset(), ego.reset()
+    assert torch.equal(a["blue", "observation"], b["blue", "observation"])
+    assert not torch.equal(a["red", "observation"], b["red", "observation"])
+    assert torch.equal(a["red", "neighbor_index"], b["red", "neighbor_index"])  # team only

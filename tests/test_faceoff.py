@@ -607,3 +607,23 @@ def test_seed_bootstrap_ignores_replicates_where_an_algorithm_has_no_games() -> 
     # An algorithm without rounds against another algorithm gets no row.
     alone = [*matches, _match("i0", "i1", "iql", "iql", 10)]
     assert "iql" not in {r["name"] for r in seed_bootstrap_ratings(alone, n_boot=20)}
+
+
+def test_each_side_observes_with_its_own_slot_order():
+    """A run trained with ``env.slot_order=ego`` keeps it in a face-off against one trained
+    before the option existed (column order); fixed opponents leave the env's order."""
+    from pathlib import Path
+
+    from gamfq_trl.envs import make_env
+    from gamfq_trl.evaluation.faceoff import _side_slot_order, apply_group_slot_order
+    from gamfq_trl.evaluation.runs import LoadedRun
+
+    ego = LoadedRun(Path("a"), "a", "gamfq", "battle", config={"env": {"slot_order": "ego"}})
+    old = LoadedRun(Path("b"), "b", "mfq", "battle", config={"env": {}})
+    fixed = LoadedRun(None, "scripted", "scripted", None)
+    assert [_side_slot_order(s) for s in (ego, old, fixed)] == ["ego", "column", None]
+    env = make_env("battle", num_envs=1, seed=0)
+    apply_group_slot_order(env, {"red": _side_slot_order(fixed), "blue": _side_slot_order(ego)})
+    assert env.slot_order == {"red": "column", "blue": "ego"}
+    apply_group_slot_order(env, {"red": _side_slot_order(ego), "blue": _side_slot_order(old)})
+    assert env.slot_order == {"red": "ego", "blue": "column"}

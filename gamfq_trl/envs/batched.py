@@ -24,7 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .features import absorb_group, advance, fill_group
+from .features import SLOT_ORDERS, absorb_group, advance, fill_group, slot_ranks
 from .render import render_world
 from .tasks import TaskConfig, make_task
 
@@ -196,6 +196,8 @@ class MAgentBatchedEnv(EnvBase):
         self._team = np.concatenate(
             [np.full(n, i) for i, n in enumerate(sizes)] + [np.full(self._n_food, G)]
         ).astype(np.int64)
+        self.slot_order = {g: task.slot_order for g in self.group_names}
+        self._set_ranks()
         self._view_shape = {
             g: tuple(int(v) for v in w0.get_view_space(handles[i]))
             for i, g in enumerate(self.group_names)
@@ -502,7 +504,7 @@ class MAgentBatchedEnv(EnvBase):
             }
             fill_group(
                 self._pos, self._alive, self._hp, self._prev, self._last_rew, self._team,
-                *args, A, self._inv_map, self._inv_rscale,
+                self._rank[g], self._unrank[g], *args, A, self._inv_map, self._inv_rscale,
                 is_step, rew, was_alive, wiped, trunc, *arrays.values(),
             )  # fmt: skip
             if not is_step:
@@ -563,6 +565,29 @@ class MAgentBatchedEnv(EnvBase):
             raise ValueError(f"radius={radius!r} is not allowed; expected an int > 0")
         self.radius[group] = int(radius)
         self._precompute()
+
+    def set_group_slot_order(self, group: str, order: str) -> None:
+        """Give ``group`` its own equal-distance order of the observation slots (face-offs of
+        runs trained with different ``slot_order``; see
+        :func:`gamfq_trl.envs.features.slot_ranks`); takes effect from the next output.
+
+        Raises a one-line ``ValueError`` for an unknown group or order.
+        """
+        if group not in self.group_names:
+            raise ValueError(
+                f"group={group!r} is not allowed; valid groups: {', '.join(self.group_names)}"
+            )
+        if order not in SLOT_ORDERS:
+            raise ValueError(f"slot_order={order!r} is not allowed; use one of {list(SLOT_ORDERS)}")
+        self.slot_order[group] = order
+        self._set_ranks()
+
+    def _set_ranks(self) -> None:
+        sizes = [self.n_agents[g] for g in self.group_names]
+        self._rank, self._unrank = {}, {}
+        for i, g in enumerate(self.group_names):
+            rank, unrank = slot_ranks(sizes, self._n_food, self.slot_order[g])
+            self._rank[g], self._unrank[g] = rank[i].copy(), unrank[i].copy()
 
     def render_frame(self, world: int = 0) -> np.ndarray:
         """An rgb_array frame (H, W, 3) uint8 of one world (MAgent2's pygame renderer)."""

@@ -12,9 +12,10 @@ states with deaths, food and both neighbourhood modes.
 
 Conventions (both implementations): for agent ``i`` of world ``b`` the observation slots
 hold the ``K`` closest *alive* entities (agents of any group, or food) other than ``i`` with
-Manhattan distance ``< R``, sorted by (distance, entity column); the mean-action neighbours
-are the ``K`` closest alive agents among columns ``[nb_lo, nb_hi)`` (the own group for
-``neighborhood="team"``, every agent for ``"all"``) under the same rule. Unused slots are
+Manhattan distance ``< R``, sorted by (distance, rank of the entity's column for ``i``'s
+group; :func:`slot_ranks`); the mean-action neighbours are the ``K`` closest alive agents
+among columns ``[nb_lo, nb_hi)`` (the own group for ``neighborhood="team"``, every agent for
+``"all"``) under the same rule. Unused slots are
 zeros; unused ``neighbor_index`` slots hold the agent's own index. Dead agents get all-zero
 observations and no neighbours.
 """
@@ -24,10 +25,63 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["absorb_group", "advance", "fill_group", "reference_features"]
+__all__ = [
+    "SLOT_ORDERS",
+    "absorb_group",
+    "advance",
+    "fill_group",
+    "reference_features",
+    "slot_ranks",
+]
 
 #: observation columns of one neighbour slot: present, teammate, enemy, food, hp, dx, dy
 SLOT_WIDTH = 7
+
+#: how entities at the same distance are ordered in the observation slots (``slot_ranks``)
+SLOT_ORDERS = ("column", "ego")
+
+
+def slot_ranks(sizes: list[int], n_food: int, order: str) -> tuple[np.ndarray, np.ndarray]:
+    """Tie-break ranks of the entity columns, one row per agent group.
+
+    Observation slots and neighbour lists sort entities by ``(distance, rank)``. With
+    ``"column"`` the rank is the entity's column (agents of all groups in group order, then
+    food) for every observer, so at equal distance the first group's agents come first: a
+    red agent sees its teammates before its enemies, a blue agent its enemies before its
+    teammates. When the ``K`` slots cannot hold everyone within ``R``, the two teams of one
+    shared network then read differently built inputs from mirror-image states. ``"ego"``
+    ranks from each observer's side: the other agent groups first (cyclically from the own
+    group: ``g + 1, ..., g - 1``), then the own group, then food, each in column order, so
+    both teams see what blue sees under ``"column"``.
+
+    Args:
+        sizes: agents per group, in group order.
+        n_food: food columns after the agents (0: none).
+        order: one of :data:`SLOT_ORDERS`.
+
+    Returns:
+        ``rank, unrank``: int64 ``[G, M]``; ``rank[g, col]`` is the tie-break rank of column
+        ``col`` for observers of group ``g``, and ``unrank[g]`` its inverse permutation.
+
+    Example:
+        >>> rank, unrank = slot_ranks([2, 1], 1, "ego")
+        >>> unrank.tolist()  # red sees blue, red, food; blue sees red, blue, food
+        [[2, 0, 1, 3], [0, 1, 2, 3]]
+    """
+    if order not in SLOT_ORDERS:
+        raise ValueError(f"slot_order={order!r} is not allowed; use one of {list(SLOT_ORDERS)}")
+    G = len(sizes)
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    M = int(starts[-1]) + n_food
+    food = np.arange(int(starts[-1]), M, dtype=np.int64)
+    unrank = np.empty((G, M), np.int64)
+    for g in range(G):
+        seq = [(g + s) % G for s in range(1, G)] + [g] if order == "ego" else list(range(G))
+        cols = [np.arange(starts[h], starts[h + 1], dtype=np.int64) for h in seq]
+        unrank[g] = np.concatenate([*cols, food])
+    rank = np.empty_like(unrank)
+    rank[np.arange(G)[:, None], unrank] = np.arange(M, dtype=np.int64)[None, :]
+    return rank, unrank
 
 
 @njit(cache=True, nogil=True)
@@ -138,6 +192,8 @@ def fill_group(
     prev: np.ndarray,
     last_rew: np.ndarray,
     team: np.ndarray,
+    rank: np.ndarray,
+    unrank: np.ndarray,
     lo: int,
     hi: int,
     group_id: int,
@@ -167,7 +223,8 @@ def fill_group(
 ) -> None:
     """Write the output leaves ``[B, hi - lo, ...]`` of the group of state columns
     ``[lo, hi)``: observation, prev_action one-hot, neighbour index/mask, mask, position and
-    the per-agent done flags (all False unless ``is_step``; then also the reward)."""
+    the per-agent done flags (all False unless ``is_step``; then also the reward).
+    ``rank`` / ``unrank`` (``[M]``) are this group's row of :func:`slot_ranks`."""
     B, M = alive.shape
     K = nidx.shape[2]
     n_act = prev_oh.shape[2]
@@ -226,11 +283,12 @@ def fill_group(
                     continue
                 d = abs(pos[b, j, 0] - x) + abs(pos[b, j, 1] - y)
                 if d < radius:
-                    count = _insert(keys, count, d * M + j, K)
+                    key = d * M + rank[j]
+                    count = _insert(keys, count, key, K)
                     if nb_lo <= j < nb_hi:
-                        n_count = _insert(nkeys, n_count, d * M + j, K)
+                        n_count = _insert(nkeys, n_count, key, K)
             for k in range(count):
-                j = keys[k] % M
+                j = unrank[keys[k] % M]
                 s = slot0 + SLOT_WIDTH * k
                 obs[b, l, s] = 1.0
                 tj = team[j]
@@ -244,7 +302,7 @@ def fill_group(
                 obs[b, l, s + 5] = (pos[b, j, 0] - x) * inv_radius
                 obs[b, l, s + 6] = (pos[b, j, 1] - y) * inv_radius
             for k in range(n_count):
-                nidx[b, l, k] = nkeys[k] % M - nb_lo
+                nidx[b, l, k] = unrank[nkeys[k] % M] - nb_lo
                 nmask[b, l, k] = True
 
 
@@ -264,6 +322,7 @@ def reference_features(
     a_max: int,
     inv_map: float,
     inv_rscale: float,
+    ranks: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """The leaves of :func:`fill_group` for all agents ``[B, N, ...]``, in plain numpy.
 
@@ -280,6 +339,7 @@ def reference_features(
             neighbours.
         k, a_max: slots per agent, largest action count.
         inv_map, inv_rscale: ``1 / (map_size - 1)`` and ``1 / reward_scale``.
+        ranks: ``(rank, unrank)`` of :func:`slot_ranks` (``None``: column order).
     """
     B, M = alive.shape
     N = n_agents
@@ -289,13 +349,18 @@ def reference_features(
     rows = np.arange(N)
     ok = alive[:, :N, None] & alive[:, None, :] & (rows[:, None] != cols[None, :])
     ok &= d < row_radius[None, :, None]
-    key = np.where(ok, d * M + cols, np.iinfo(np.int64).max)
+    if ranks is None:
+        rank = unrank = np.broadcast_to(cols, (N, M))
+    else:  # per agent row: its group's ranks (agent rows are columns 0..N-1, team[:N])
+        rank, unrank = ranks[0][team[:N]], ranks[1][team[:N]]
+    key = np.where(ok, d * M + rank[None], np.iinfo(np.int64).max)
     order = np.sort(key, axis=-1)
     pad = max(k - M, 0)
     order = np.pad(order, ((0, 0), (0, 0), (0, pad)), constant_values=np.iinfo(np.int64).max)
     order = order[..., :k]
     valid = order != np.iinfo(np.int64).max
-    idx = np.where(valid, order % M, 0)
+    row_unrank = np.broadcast_to(unrank[None], (B, N, M))
+    idx = np.where(valid, np.take_along_axis(row_unrank, np.where(valid, order % M, 0), -1), 0)
     flat = idx + (np.arange(B) * M)[:, None, None]
     t = team[idx]
     row_team = team[:N][None, :, None]
@@ -332,7 +397,8 @@ def reference_features(
     )[..., :k]
     nmask = norder != np.iinfo(np.int64).max
     own_idx = (rows - nb_lo)[None, :, None]
-    nidx = np.where(nmask, norder % M - nb_lo[None, :, None], own_idx)
+    ncol = np.take_along_axis(row_unrank, np.where(nmask, norder % M, 0), -1)
+    nidx = np.where(nmask, ncol - nb_lo[None, :, None], own_idx)
     return {
         "observation": obs,
         "mask": alive[:, :N].copy(),

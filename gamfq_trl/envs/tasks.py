@@ -49,6 +49,10 @@ class TaskConfig:
             density map of the whole battlefield scaled onto the view window), as MAgent's
             built-in battle configuration, which the MFQ/MFAC authors' code used, does. It
             tells an agent where the other team is when nobody is within R.
+        slot_order: how the observation slots order entities at the same distance:
+            ``"column"`` (by entity column for every observer: red sees teammates first, blue
+            enemies first) or ``"ego"`` (from each observer's side: other groups, then the
+            own group, then food); see :func:`gamfq_trl.envs.features.slot_ranks`.
     """
 
     name: ClassVar[str] = ""
@@ -63,6 +67,7 @@ class TaskConfig:
     neighborhood: str = "team"
     view_grid: bool = False
     minimap: bool = False
+    slot_order: str = "column"
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # rewards, hp, ranges...: NaN / inf never work
@@ -82,6 +87,10 @@ class TaskConfig:
         if self.neighborhood not in ("team", "all"):
             raise ValueError(
                 f"neighborhood={self.neighborhood!r} is not allowed; use 'team' or 'all'"
+            )
+        if self.slot_order not in ("column", "ego"):
+            raise ValueError(
+                f"slot_order={self.slot_order!r} is not allowed; use 'column' or 'ego'"
             )
         for g, n in self.group_sizes().items():
             _check_int(f"n_{g}", n, 1, "an int > 0")

@@ -44,6 +44,7 @@ __all__ = [
     "DEFAULT_PP_RULE",
     "FaceoffResult",
     "apply_group_radius",
+    "apply_group_slot_order",
     "faceoff",
     "load_faceoff_json",
     "play_rounds",
@@ -249,6 +250,21 @@ def apply_group_radius(env: Any, radii: dict[str, int | None]) -> None:
         env.set_group_radius(g, r)
 
 
+def apply_group_slot_order(env: Any, orders: dict[str, str | None]) -> None:
+    """Give each group of ``env`` the slot order its run was trained with (``None``: the
+    env's own, e.g. for fixed opponents, which read positions, not slots). Runs saved before
+    the option existed observed in ``"column"`` order."""
+    want = {g: o for g, o in orders.items() if o is not None}
+    if all(env.slot_order.get(g) == o for g, o in want.items()):
+        return
+    for g, o in want.items():
+        env.set_group_slot_order(g, o)
+
+
+def _side_slot_order(side: LoadedRun) -> str | None:
+    return None if side.is_fixed else side.env_options.get("slot_order", "column")
+
+
 def _side_radius(side: LoadedRun) -> int | None:
     return None if side.is_fixed else side.env_options.get("radius")
 
@@ -423,6 +439,7 @@ def pair_policy(
     (scripted opponents). Applies each side's own radius to its group first."""
     ga, gb = base.group_names[:2]
     apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
+    apply_group_slot_order(base, {ga: _side_slot_order(side_a), gb: _side_slot_order(side_b)})
     pol_a, prim_a = side_a.group_policy(base, ga, generator)
     pol_b, prim_b = side_b.group_policy(base, gb, generator)
     env = _transformed(base, prim_a + prim_b)

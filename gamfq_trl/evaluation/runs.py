@@ -40,7 +40,7 @@ FIXED_OPPONENTS = OPPONENTS
 """Names accepted in place of a run path."""
 CHECKPOINT_NAMES = ("final", "best", "last", "averaged", "policy")
 """Checkpoint files a run may hold (``checkpoints/<name>.pt``; ``policy``: :func:`save_policy`)."""
-STRUCTURAL_FREE = ("seed", "num_envs", "max_steps", "radius", "view_grid")
+STRUCTURAL_FREE = ("seed", "num_envs", "max_steps", "radius", "view_grid", "slot_order")
 """Env options two runs may differ in and still face each other (see :func:`eval_env_options`)."""
 
 
@@ -280,8 +280,9 @@ def eval_env_options(sides: list[LoadedRun], task: str) -> dict[str, Any]:
     Trained runs must agree on the world (map size, agent counts, rewards, neighbourhood,
     ...); they may differ in :data:`STRUCTURAL_FREE` options: ``seed``/``num_envs`` are set
     by the face-off, ``max_steps`` is taken from the first run, ``view_grid`` is on if any
-    run needs it, and ``radius`` differences are handled per group by the face-off
-    (:func:`gamfq_trl.evaluation.faceoff.apply_group_radius`).
+    run needs it, and ``radius`` and ``slot_order`` differences are handled per group by the
+    face-off (:func:`gamfq_trl.evaluation.faceoff.apply_group_radius`,
+    :func:`gamfq_trl.evaluation.faceoff.apply_group_slot_order`).
     """
     runs = [s for s in sides if not s.is_fixed]
     if not runs:
