@@ -628,11 +628,14 @@ def test_env_output_matches_numpy_reference(task, opts):
         assert deaths > 0
 
 
-@pytest.mark.parametrize("task", list(TASKS))
-def test_world_state_round_trip_continues_exactly(task):
+@pytest.mark.parametrize(
+    "task, order", [*((t, "group") for t in TASKS), ("battle_gathering", "random")]
+)
+def test_world_state_round_trip_continues_exactly(task, order):
     """get_world_state mid-episode (worlds out of phase after partial resets), restored into a
-    fresh env built with another seed: the rest of the rollout is identical."""
-    kw = dict(num_envs=2, max_steps=15, view_grid=task == "battle")
+    fresh env built with another seed: the rest of the rollout is identical (also when the
+    group that moves first is drawn per step, ``action_order="random"``)."""
+    kw = dict(num_envs=2, max_steps=15, view_grid=task == "battle", action_order=order)
     env = make_env(task, seed=5, **kw)
     acts = _random_actions(env, 50, seed=1)
     td = env.reset()
@@ -861,3 +864,29 @@ def test_slot_order_option_is_checked_and_settable_per_group():
     assert torch.equal(a["blue", "observation"], b["blue", "observation"])
     assert not torch.equal(a["red", "observation"], b["red", "observation"])
     assert torch.equal(a["red", "neighbor_index"], b["red", "neighbor_index"])  # team only
+
+
+def test_action_order_random_draws_the_first_group_per_step_and_changes_contested_moves():
+    """``action_order="random"``: a bad value is a one-line error; the first group is drawn
+    per step (both groups first about equally often); on a crowded map the same actions give
+    another rollout than group order (contested moves go to the other team at times)."""
+    from gamfq_trl.envs.batched import _mix64
+
+    with pytest.raises(ValueError, match="action_order='alternate' is not allowed"):
+        make_env("battle", action_order="alternate")
+    firsts = [_mix64(12345, t) % 2 for t in range(400)]
+    assert 150 < sum(firsts) < 250
+    opts = dict(map_size=12, n_red=16, n_blue=16, num_envs=2, seed=4, max_steps=30)
+    envs = {o: make_env("battle", action_order=o, **opts) for o in ("group", "random")}
+    tds = {o: e.reset() for o, e in envs.items()}
+    assert torch.equal(tds["group"]["red", "position"], tds["random"]["red", "position"])
+    moved_apart = False
+    for a in _random_actions(envs["group"], 25, seed=3):
+        for o, e in envs.items():
+            for g, v in a.items():
+                tds[o][g, "action"] = v.clone()
+            _, tds[o] = e.step_and_maybe_reset(tds[o])
+        moved_apart |= not torch.equal(
+            tds["group"]["red", "position"], tds["random"]["red", "position"]
+        )
+    assert moved_apart

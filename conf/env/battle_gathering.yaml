@@ -10,6 +10,7 @@ neighborhood: team      # neighbor_index over teammates ("team") or all groups (
 view_grid: ${algo.view_grid}  # also emit (g, "view") [B, n, C, H, W]; follows algo.view_grid
 minimap: true           # MAgent2 minimap channels (whole-map density of each group) in the view grid: the MFQ authors' battle config has them; docs/learning.md
 slot_order: column      # equal-distance order of the observation slots: column (by entity column; red sees teammates first, blue enemies first) | ego (each team from its own side); docs/learning.md
+action_order: group    # order of the groups' actions into the engine, which decides contested moves: group (red first, MAgent2) | random (first group drawn each step); docs/learning.md
 n_red: 25               # red agents
 n_blue: 25              # blue agents
 agent_size: 1           # body side; the paper text says 2x2, the reference code (default) 1x1

@@ -225,6 +225,7 @@ class MAgentBatchedEnv(EnvBase):
         # since (what get_world_state needs to rebuild the engine, which cannot be saved)
         self._reset_rng: list[dict | None] = [None] * B
         self._history: list[list[list[np.ndarray | None]]] = [[] for _ in range(B)]
+        self._order_seed = np.zeros(B, dtype=np.int64)  # action_order="random", per world
         self._set_seed(seed)
         self._alloc_state()
         self._games = [w.game for w in self._worlds]
@@ -313,6 +314,8 @@ class MAgentBatchedEnv(EnvBase):
         w.reset()
         handles = w.get_handles()
         placement = self.task.placement(rng)
+        if self.task.action_order == "random":  # drawn only in this mode: others keep their stream
+            self._order_seed[b] = int(rng.integers(2**62))
         self._cols[b], self._lut[b] = [], []
         self._alive[b] = False
         self._pos[b] = -1
@@ -405,8 +408,8 @@ class MAgentBatchedEnv(EnvBase):
                 io, cols = io_b[i], cols_b[i]
                 if len(cols):
                     np.take(act_b, cols, out=io.act[: len(cols)])  # casts to int32
-                    lib.env_set_action(game, io.handle, io.act_p)
                     step_acts[i] = io.act[: len(cols)].copy()
+            self._set_actions(b, game, io_b, step_acts, len(self._history[b]))
             self._history[b].append(step_acts)
             lib.env_step(game, done_ref)
             # read rewards and alive flags before clear_dead, or the death step is lost
@@ -653,13 +656,33 @@ class MAgentBatchedEnv(EnvBase):
     def _replay(self, b: int, history: list[list[np.ndarray | None]]) -> None:
         """Step world ``b``'s engine through ``history`` (engine-order actions per group)."""
         game, io_b = self._games[b], self._io[b]
-        for step_acts in history:
-            for io, acts in zip(io_b, step_acts):
-                if acts is not None:
-                    io.act[: len(acts)] = acts
-                    _LIB.env_set_action(game, io.handle, io.act_p)
+        for t, step_acts in enumerate(history):
+            self._set_actions(b, game, io_b, step_acts, t)
             _LIB.env_step(game, self._done_ref)
             _LIB.gridworld_clear_dead(game)
+
+    def _set_actions(
+        self, b: int, game: Any, io_b: list[Any], step_acts: list[np.ndarray | None], t: int
+    ) -> None:
+        """Hand one world's actions to the engine, group by group. MAgent2 resolves moves in
+        the order they were set (a group set first takes contested cells and is blocked by
+        agents that move away after it), so ``action_order="random"`` starts with a group
+        drawn per step: a hash of the world's order seed (drawn at reset, so a replay from
+        the reset state redraws it) and the step number ``t``. Alternating by step parity
+        would not do: the teams first meet at a fixed parity, so one team always moves first
+        there (scripted against itself on battle: 32/40 for red in group order, 9/40 when
+        alternating)."""
+        G = len(step_acts)  # agent groups (io_b may also hold food's buffers)
+        start = 0
+        if self.task.action_order == "random":
+            start = _mix64(int(self._order_seed[b]), t) % G
+        for k in range(G):
+            i = (start + k) % G
+            acts = step_acts[i]
+            if acts is not None:
+                io = io_b[i]
+                io.act[: len(acts)] = acts
+                _LIB.env_set_action(game, io.handle, io.act_p)
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Copies of the raw per-world state: positions, alive, hp, step counter."""
@@ -669,6 +692,16 @@ class MAgentBatchedEnv(EnvBase):
             "hp": self._hp.copy(),
             "t": self._t.copy(),
         }
+
+
+def _mix64(seed: int, t: int) -> int:
+    """A 64-bit hash of ``(seed, t)`` (splitmix64's finaliser): the per-step draw of
+    ``action_order="random"``, recomputable in a replay."""
+    mask = (1 << 64) - 1
+    h = (seed + (t + 1) * 0x9E3779B97F4A7C15) & mask
+    h = ((h ^ (h >> 30)) * 0xBF58476D1CE4E5B9) & mask
+    h = ((h ^ (h >> 27)) * 0x94D049BB133111EB) & mask
+    return h ^ (h >> 31)
 
 
 def make_env(

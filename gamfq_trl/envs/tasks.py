@@ -53,6 +53,10 @@ class TaskConfig:
             ``"column"`` (by entity column for every observer: red sees teammates first, blue
             enemies first) or ``"ego"`` (from each observer's side: other groups, then the
             own group, then food); see :func:`gamfq_trl.envs.features.slot_ranks`.
+        action_order: the order in which the groups' actions reach the engine each step,
+            which decides contested moves (MAgent2 moves agents in that order):
+            ``"group"`` (always group order, MAgent2's convention: red first) or
+            ``"random"`` (the first group drawn anew each step, reproducibly per world).
     """
 
     name: ClassVar[str] = ""
@@ -68,6 +72,7 @@ class TaskConfig:
     view_grid: bool = False
     minimap: bool = False
     slot_order: str = "column"
+    action_order: str = "group"
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # rewards, hp, ranges...: NaN / inf never work
@@ -91,6 +96,10 @@ class TaskConfig:
         if self.slot_order not in ("column", "ego"):
             raise ValueError(
                 f"slot_order={self.slot_order!r} is not allowed; use 'column' or 'ego'"
+            )
+        if self.action_order not in ("group", "random"):
+            raise ValueError(
+                f"action_order={self.action_order!r} is not allowed; use 'group' or 'random'"
             )
         for g, n in self.group_sizes().items():
             _check_int(f"n_{g}", n, 1, "an int > 0")

@@ -350,7 +350,7 @@ LEGACY_OPTIONS: dict[str, dict[str, Any]] = {
         "advantage_learning": 0.0,
         "group_advantage_learning": {},
     },
-    "env": {"slot_order": "column"},
+    "env": {"slot_order": "column", "action_order": "group"},
 }
 """Options added after runs were saved, with the value that reproduces how those runs
 trained: a checkpoint whose config lacks one resumes only with that value
@@ -358,7 +358,7 @@ trained: a checkpoint whose config lacks one resumes only with that value
 2026-12-17; ``algo.gate_warmup=0``, before 2026-12-18; ``algo.group_gamma={}``, before
 2026-12-23; ``algo.group_epsilon_end={}``, before 2026-12-24; ``algo.dueling=false``, added on
 2026-12-24; ``algo.advantage_learning=0`` and ``algo.group_advantage_learning={}``, added on
-2026-12-24 (session 32); ``algo.view_hidden=null`` (twice ``algo.hidden``), before 2026-12-23; ``env.slot_order=column``,
+2026-12-24 (session 32); ``algo.view_hidden=null`` (twice ``algo.hidden``), before 2026-12-23; ``env.slot_order=column`` and ``env.action_order=group``,
 added on 2026-12-24 (session 36)."""
 
 
