@@ -484,6 +484,11 @@ def test_world_mismatch_is_reported() -> None:
     assert same == {"max_steps": 30}
     with pytest.raises(RunError, match=r"/r1 and /r2: .*map_size"):
         eval_env_options([fake("/r1"), fake("/r2", map_size=30)], "battle")
+    # runs trained in different slot / action orders may meet; a random-order run makes the
+    # referee random for both
+    mixed = [fake("/r1", slot_order="ego"), fake("/r2", action_order="random")]
+    assert eval_env_options(mixed, "battle") == {"action_order": "random"}
+    assert eval_env_options([fake("/r1", action_order="group"), fake("/r2")], "battle") == {}
 
 
 def test_distinct_games_counts_replayed_rounds() -> None:

@@ -40,7 +40,15 @@ FIXED_OPPONENTS = OPPONENTS
 """Names accepted in place of a run path."""
 CHECKPOINT_NAMES = ("final", "best", "last", "averaged", "policy")
 """Checkpoint files a run may hold (``checkpoints/<name>.pt``; ``policy``: :func:`save_policy`)."""
-STRUCTURAL_FREE = ("seed", "num_envs", "max_steps", "radius", "view_grid", "slot_order")
+STRUCTURAL_FREE = (
+    "seed",
+    "num_envs",
+    "max_steps",
+    "radius",
+    "view_grid",
+    "slot_order",
+    "action_order",
+)
 """Env options two runs may differ in and still face each other (see :func:`eval_env_options`)."""
 
 
@@ -280,7 +288,8 @@ def eval_env_options(sides: list[LoadedRun], task: str) -> dict[str, Any]:
     Trained runs must agree on the world (map size, agent counts, rewards, neighbourhood,
     ...); they may differ in :data:`STRUCTURAL_FREE` options: ``seed``/``num_envs`` are set
     by the face-off, ``max_steps`` is taken from the first run, ``view_grid`` is on if any
-    run needs it, and ``radius`` and ``slot_order`` differences are handled per group by the
+    run needs it, ``action_order`` is ``"random"`` if any run trained with it (a symmetric
+    referee; MAgent2's group order moves red first), and ``radius`` and ``slot_order`` differences are handled per group by the
     face-off (:func:`gamfq_trl.evaluation.faceoff.apply_group_radius`,
     :func:`gamfq_trl.evaluation.faceoff.apply_group_slot_order`).
     """
@@ -313,6 +322,8 @@ def eval_env_options(sides: list[LoadedRun], task: str) -> dict[str, Any]:
         out["max_steps"] = runs[0].env_options["max_steps"]
     if any(s.env_options.get("view_grid") for s in runs):
         out["view_grid"] = True
+    if any(s.env_options.get("action_order") == "random" for s in runs):
+        out["action_order"] = "random"
     return out
 
 
