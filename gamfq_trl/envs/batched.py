@@ -405,10 +405,9 @@ class MAgentBatchedEnv(EnvBase):
             game, io_b, cols_b, act_b = self._games[b], self._io[b], self._cols[b], act[b]
             step_acts: list[np.ndarray | None] = [None] * G
             for i in range(G):
-                io, cols = io_b[i], cols_b[i]
-                if len(cols):
-                    np.take(act_b, cols, out=io.act[: len(cols)])  # casts to int32
-                    step_acts[i] = io.act[: len(cols)].copy()
+                cols = cols_b[i]
+                if len(cols):  # _set_actions writes them into the engine's int32 buffers
+                    step_acts[i] = act_b[cols].astype(np.int32)
             self._set_actions(b, game, io_b, step_acts, len(self._history[b]))
             self._history[b].append(step_acts)
             lib.env_step(game, done_ref)
