@@ -54,26 +54,17 @@ def record_round(
     side_a: Any, side_b: Any, task: str, task_options: dict[str, Any], seed: int
 ) -> tuple[list[np.ndarray], dict[str, Any]]:
     """Play one greedy round (``side_a`` as group A) and return its frames and result."""
-    from tensordict.nn import TensorDictSequential, set_interaction_type
+    from tensordict.nn import set_interaction_type
 
     from gamfq_trl.envs import make_env
-    from gamfq_trl.evaluation.faceoff import (
-        _side_radius,
-        _side_slot_order,
-        _transformed,
-        apply_group_radius,
-        apply_group_slot_order,
-    )
+    from gamfq_trl.evaluation.faceoff import pair_policy
 
     base = make_env(task, **{**task_options, "num_envs": 1, "seed": seed})
     ga, gb = base.group_names[:2]
-    apply_group_radius(base, {ga: _side_radius(side_a), gb: _side_radius(side_b)})
-    apply_group_slot_order(base, {ga: _side_slot_order(side_a), gb: _side_slot_order(side_b)})
-    gen = torch.Generator().manual_seed(seed)
-    pol_a, prim_a = side_a.group_policy(base, ga, gen)
-    pol_b, prim_b = side_b.group_policy(base, gb, gen)
-    env = _transformed(base, prim_a + prim_b)
-    policy = TensorDictSequential(pol_a, pol_b)
+    # the face-off's own wiring: each side's radius and slot order, primers, reset hooks
+    env, policy, hooks = pair_policy(base, side_a, side_b, torch.Generator().manual_seed(seed))
+    for hook in hooks:
+        hook()
     frames = []
     steps = 0
     with set_interaction_type("deterministic"), torch.no_grad():
