@@ -14,6 +14,7 @@ from omegaconf import OmegaConf
 
 from gamfq_trl.evaluation.faceoff import FaceoffResult, faceoff, load_faceoff_json
 from gamfq_trl.evaluation.runs import RunError, load_run
+from gamfq_trl.evaluation.stats import wilson_interval
 from gamfq_trl.evaluation.tournament import round_robin, tournament_from_matches
 
 torch.set_num_threads(1)
@@ -136,7 +137,9 @@ def test_random_vs_scripted() -> None:
     long = dataclasses.replace(res, side1="gamfq_random_gate/seed0/s0_and_then_some")
     table = long.format_summary().splitlines()
     assert long.side1 in table[2]
-    assert len({len(line) for line in table[1:-2]}) == 1, table  # the columns stay aligned
+    # the columns stay aligned (the last three lines: win rate, tie-breaks, halves)
+    assert len({len(line) for line in table[1:-3]}) == 1, table
+    assert table[-2].startswith("decided on reward at equal survivors")
 
 
 def test_chaser_attacks_only_edge_adjacent_enemies(tmp_path: Path) -> None:
@@ -510,6 +513,36 @@ def test_distinct_games_counts_replayed_rounds() -> None:
     assert "side 1 wins 4/4 as group A, 0/1 as group B; distinct games 2 and 1" in (
         res.format_summary()
     )
+
+
+def test_tiebreak_counts_separate_reward_wins() -> None:
+    """Wins at equal survivors (decided on reward) are counted apart from decisive wins."""
+
+    def rec(result: str, own: int, other: int) -> dict:
+        return {
+            "round": 0, "half": 1, "side1_group": "red", "length": 500, "reward_a": 1.0,
+            "reward_b": 0.0, "survivors_a": own, "survivors_b": other, "outcome": "a",
+            "side1_result": result, "side1_reward": 1.0, "side2_reward": 0.0,
+            "side1_survivors": own, "side2_survivors": other,
+        }  # fmt: skip
+
+    records = [rec("win", 25, 25)] * 3 + [rec("win", 5, 2), rec("loss", 3, 3), rec("loss", 0, 4)]
+    res = FaceoffResult(
+        "x", "y", "gamfq", "mfq", None, None, "battle_gathering", None, 6, 0, 1, "f"
+    )
+    res.records = records
+    s = res.summary()
+    assert (s["wins"], s["tiebreak_wins"], s["tiebreak_losses"]) == (4, 3, 1)
+    assert s["decisive_wins"] == 1 and s["decisive_win_rate"] == 1 / 6
+    assert (s["decisive_win_low"], s["decisive_win_high"]) == wilson_interval(1, 6)
+    assert "decided on reward at equal survivors: 3 of side 1's wins, 1 of its losses" in (
+        res.format_summary()
+    )
+    pp = FaceoffResult(
+        "x", "y", "gamfq", "mfq", None, None, "predator_prey", "fraction", 6, 0, 1, "f"
+    )
+    pp.records = records
+    assert "tiebreak_wins" not in pp.summary()  # predator-prey has no reward tie-break
 
 
 def _match(run1: str, run2: str, algo1: str, algo2: str, wins: int, rounds: int = 20):

@@ -13,7 +13,9 @@ with an enemy within reach (:mod:`gamfq_trl.evaluation.attacks`); the summary po
 attack, e.g. prey in both halves).
 
 Winner per round by :func:`gamfq_trl.evaluation.stats.winner`: battle tasks, more survivors
-wins, ties broken by team reward; predator-prey, by default ``rule="fraction"`` (surviving
+wins, ties broken by team reward (the summary counts the rounds the tie-break decided: on
+Battle-Gathering a team that avoids the fight and keeps all 25 agents can win on reward
+alone, so ``decisive_wins`` are the wins with more survivors); predator-prey, by default ``rule="fraction"`` (surviving
 fractions compared). That differs from ``stats``' default (``"survivors"``, the reference
 code) because prey cannot kill: predators never die, so 40 predators beat 20 prey on raw
 counts in every round whatever either side does. Under ``"fraction"`` a predator team that
@@ -38,7 +40,7 @@ from tqdm.auto import tqdm
 
 from .attacks import ATTACK_KEYS, attack_counts, attack_rates, attack_specs
 from .runs import LoadedRun, check_same_task, eval_env_options, load_run
-from .stats import PredatorPreyRule, summarize_outcomes, wilson_interval, winner
+from .stats import BATTLE_TASKS, PredatorPreyRule, summarize_outcomes, wilson_interval, winner
 
 __all__ = [
     "DEFAULT_PP_RULE",
@@ -93,7 +95,8 @@ class FaceoffResult:
 
     def summary(self) -> dict[str, Any]:
         """Wins/draws/losses of side 1, win rate + Wilson 95% CI, mean rewards/survivors,
-        and each side's pooled ``attack_accuracy`` / ``reach_use`` (``None`` if undefined)."""
+        each side's pooled ``attack_accuracy`` / ``reach_use`` (``None`` if undefined) and,
+        on battle tasks, :meth:`tiebreak_counts`."""
         s = summarize_outcomes(self.outcomes())
         out: dict[str, Any] = {
             "side1": self.side1,
@@ -117,6 +120,8 @@ class FaceoffResult:
             rates = attack_rates(*totals)
             for key in ATTACK_KEYS:
                 out[f"{side}_{key}"] = rates.get(key)
+        if self.task in BATTLE_TASKS:
+            out.update(self.tiebreak_counts())
         out["mean_length"] = (
             float(np.mean([r["length"] for r in self.records])) if self.records else math.nan
         )
@@ -130,6 +135,31 @@ class FaceoffResult:
                 "distinct_games": self.distinct_games(half),
             }
         return out
+
+    def tiebreak_counts(self) -> dict[str, Any]:
+        """Battle rounds that ended with equal survivors and were decided on team reward:
+        ``tiebreak_wins`` / ``tiebreak_losses`` of side 1, ``decisive_wins`` (wins with more
+        survivors) and their rate with its Wilson 95% interval over all rounds
+        (``decisive_win_rate``, ``decisive_win_low``, ``decisive_win_high``).
+
+        A team can win every tie-break without fighting: the other side's attacks on food
+        and empty cells cost it reward (Battle-Gathering's ``scripted`` team ends 25 v 25
+        rounds at about -300).
+        """
+        tied = [r for r in self.records if int(r["side1_survivors"]) == int(r["side2_survivors"])]
+        tb_wins = sum(r["side1_result"] == "win" for r in tied)
+        tb_losses = sum(r["side1_result"] == "loss" for r in tied)
+        wins = sum(r["side1_result"] == "win" for r in self.records)
+        n = len(self.records)
+        low, high = wilson_interval(wins - tb_wins, n)
+        return {
+            "tiebreak_wins": tb_wins,
+            "tiebreak_losses": tb_losses,
+            "decisive_wins": wins - tb_wins,
+            "decisive_win_rate": (wins - tb_wins) / n if n else math.nan,
+            "decisive_win_low": low,
+            "decisive_win_high": high,
+        }
 
     def distinct_games(self, half: int | None = None) -> int:
         """How many different games the rounds were (same length, rewards and survivors).
@@ -201,6 +231,13 @@ class FaceoffResult:
             f"side 1 win rate {s['win_rate']:.3f} (95% Wilson CI {s['win_low']:.3f}"
             f"-{s['win_high']:.3f}); mean round length {s['mean_length']:.1f}"
         )
+        if "tiebreak_wins" in s:
+            lines.append(
+                f"decided on reward at equal survivors: {s['tiebreak_wins']} of side 1's wins, "
+                f"{s['tiebreak_losses']} of its losses; decisive win rate "
+                f"{s['decisive_win_rate']:.3f} ({s['decisive_win_low']:.3f}"
+                f"-{s['decisive_win_high']:.3f})"
+            )
         h1, h2 = s["half1"], s["half2"]
         if h1["n"] and h2["n"]:
             lines.append(
