@@ -794,7 +794,7 @@ def test_fill_empty_minimaps_leaves_finite_channels():
 
 def test_battle_training_default_pays_a_hit_more_than_magent2():
     """Battle's Hydra default per-hit reward (0.5, docs/learning.md "A larger per-hit reward";
-    Battle-Gathering's is 1.0, "Battle-Gathering at a per-hit reward of 1.0"; predator-prey
+    Battle-Gathering's is 1.0, "Battle-Gathering at 1.0: five GAMFQ seeds, ..."; predator-prey
     keeps its own rewards) reaches the engine: the first volley of four hits (no kill yet:
     hp 10, damage 2) pays each attacker the step, attack and hit rewards."""
     from conftest import compose_config

@@ -16,8 +16,8 @@ Winner per round by :func:`gamfq_trl.evaluation.stats.winner`: battle tasks, mor
 wins, ties broken by team reward (the summary counts the rounds the tie-break decided: on
 Battle-Gathering a team that avoids the fight and keeps all 25 agents can win on reward
 alone, so ``decisive_wins`` are the wins with more survivors); predator-prey, by default
-``rule="fraction"`` (surviving fractions compared). That differs from ``stats``' default (``"survivors"``, the reference
-code) because prey cannot kill: predators never die, so 40 predators beat 20 prey on raw
+``rule="fraction"`` (surviving fractions compared). That differs from ``stats``' default
+(``"survivors"``, the reference code) because prey cannot kill: predators never die, so 40 predators beat 20 prey on raw
 counts in every round whatever either side does. Under ``"fraction"`` a predator team that
 catches at least one prey wins, otherwise the round is a draw.
 """
