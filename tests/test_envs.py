@@ -794,14 +794,14 @@ def test_fill_empty_minimaps_leaves_finite_channels():
 
 def test_battle_training_default_pays_a_hit_more_than_magent2():
     """Battle's Hydra default per-hit reward (0.5, docs/learning.md "A larger per-hit reward";
-    Battle-Gathering's is 1.0, "Battle-Gathering at 1.0: five GAMFQ seeds, ..."; predator-prey
+    Battle-Gathering's too, "Battle-Gathering: five seeds at 0.5 and at 1.0"; predator-prey
     keeps its own rewards) reaches the engine: the first volley of four hits (no kill yet:
     hp 10, damage 2) pays each attacker the step, attack and hit rewards."""
     from conftest import compose_config
 
     hydra_default = compose_config(["env=battle"]).env.attack_opponent_reward
     assert hydra_default == 0.5
-    assert compose_config(["env=battle_gathering"]).env.attack_opponent_reward == 1.0
+    assert compose_config(["env=battle_gathering"]).env.attack_opponent_reward == 0.5
 
     def first_volley(**rewards) -> torch.Tensor:
         roll = _fight(_Fight(map_size=12, n_red=4, n_blue=5, seed=0, **rewards), 1)

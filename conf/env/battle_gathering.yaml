@@ -18,7 +18,7 @@ kill_reward: 5.0        # reward for killing an enemy. Training default (MAgent2
 step_reward: -0.005     # reward every step
 dead_penalty: -0.1      # reward on dying
 attack_penalty: -0.1    # reward for any attack (attacking empty cells)
-attack_opponent_reward: 1.0  # extra reward for attacking an enemy. Training default, not settled (docs/learning.md "Battle-Gathering: wins on the tie-break, ..." and "Battle-Gathering at 1.0: five GAMFQ seeds, ..."; battle trains at 0.5); MAgent2 and the paper pay 0.2
+attack_opponent_reward: 0.5  # extra reward for attacking an enemy. Training default, as on battle (docs/learning.md "Battle-Gathering: five seeds at 0.5 and at 1.0"); MAgent2 and the paper pay 0.2
 n_food: 223             # food cells (a plus sign short of the borders + scattered 2x2 squares)
 food_hp: 25.0           # hit points of one food cell
 food_kill_reward: 5.0   # reward for destroying a food cell. Training default: level with a kill (docs/learning.md "Battle-Gathering after the view-order fix"); the paper pays 80
