@@ -5,6 +5,9 @@ defaults:
   - logger: wandb
   - _self_          # before train: a train preset (train=paper) may override algo options
   - train: default
+  # a task's own changes to train=default's schedule (conf/schedule/default_<task>.yaml, if any;
+  # none for train=paper): Battle-Gathering trains 150 episodes (docs/learning.md)
+  - optional schedule@train: ${train}_${env}
 
 # the training default adds the view grid to every algorithm's input (docs/learning.md: it is
 # what lets a team aim its attacks); algo.view_grid=false goes back to the feature vector

@@ -291,6 +291,17 @@ def test_paper_preset_restores_the_papers_settings():
     assert default.algo.view_grid and default.env.view_grid and default.algo.lr == 5e-4
 
 
+def test_battle_gathering_trains_its_own_schedule():
+    """``conf/schedule/default_battle_gathering.yaml`` shortens train=default to 150 episodes
+    on Battle-Gathering only; the command line and train=paper still decide."""
+    assert compose_config(["env=battle_gathering"]).train.episodes == 150
+    for task in ("battle", "predator_prey"):
+        assert compose_config([f"env={task}"]).train.episodes == 400
+    assert compose_config(["env=battle_gathering", "train.episodes=400"]).train.episodes == 400
+    paper = compose_config(["env=battle_gathering", "train=paper"]).train
+    assert paper.episodes == 2000 and paper.exploration_episodes == 300
+
+
 # the bad overrides of issue 14: each ends in one line before anything runs
 BAD_OVERRIDES = {
     "algo=nosuch": r"unknown algo 'nosuch'; valid: gamfq, gamfq_random_gate, iql, mfac",
