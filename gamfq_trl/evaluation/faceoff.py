@@ -17,8 +17,8 @@ wins, ties broken by team reward (the summary counts the rounds the tie-break de
 Battle-Gathering a team that avoids the fight and keeps all 25 agents can win on reward
 alone, so ``decisive_wins`` are the wins with more survivors); predator-prey, by default
 ``rule="fraction"`` (surviving fractions compared). That differs from ``stats``' default
-(``"survivors"``, the reference code) because prey cannot kill: predators never die, so 40 predators beat 20 prey on raw
-counts in every round whatever either side does. Under ``"fraction"`` a predator team that
+(``"survivors"``, the reference code) because prey cannot kill: predators never die, so 40
+predators beat 20 prey on raw counts in every round whatever either side does. Under ``"fraction"`` a predator team that
 catches at least one prey wins, otherwise the round is a draw.
 """
 
