@@ -82,6 +82,10 @@ class TrainConfig:
             the shaping it changes the task, and widens the gaps between the moves' values.
         chase_reward: the same for every attacking group: minus the fraction at distance R
             or more from the nearest enemy, 0 in contact.
+        fixed_opponents: a diagnostic, off by default (``{}``: pure self-play): group ->
+            fixed team (``random``, ``chaser``, ``scripted``) that plays that group for the
+            whole run; it does not learn, the other group learns against it. See
+            :mod:`gamfq_trl.training.fixed_opponents`.
     """
 
     episodes: int = 400
@@ -115,6 +119,7 @@ class TrainConfig:
     eval_weights: str = "target"
     average_last: int = 0
     snapshot_every: int = 50
+    fixed_opponents: dict[str, str] = field(default_factory=dict)
 
 
 def algo_schema(name: str) -> type:

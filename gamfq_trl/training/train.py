@@ -42,6 +42,7 @@ from gamfq_trl.training.checkpoint import (
 )
 from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
+from gamfq_trl.training.fixed_opponents import check_fixed_opponents, fixed_opponent_policies
 from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.nstep import n_step_transitions
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
@@ -156,6 +157,12 @@ def validate_config(cfg: DictConfig) -> None:
         )
     shaping_roles(task, float(t.flee_shaping), float(t.chase_shaping))
     shaping_roles(task, float(t.flee_reward), float(t.chase_reward), kind="reward")
+    check_fixed_opponents(
+        dict(t.get("fixed_opponents") or {}),
+        list(task.groups),
+        use_shared_network(cfg),
+        bool(int(t.opponent_pool) or t.pool_from),
+    )
 
 
 def snapshot_name(episode: int) -> str:
@@ -476,6 +483,8 @@ class SelfPlayTraining:
         if primers:
             env = TransformedEnv(env, Compose(*[p.clone() for p in primers]))
         self.acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
+        # train.fixed_opponents (a diagnostic): these groups are played by a fixed team
+        self.fixed = fixed_opponent_policies(self.base_env, dict(t.get("fixed_opponents") or {}))
         self.pool = None
         if int(t.opponent_pool) > 0 or t.pool_from:
             fixed = pool_members(
@@ -507,7 +516,7 @@ class SelfPlayTraining:
         self.buffers = make_buffers(agents, t, device)
         self.collector = Collector(
             env,
-            acting_policy(self.acting, agents, bool(t.joint_acting)),
+            acting_policy({**self.acting, **self.fixed}, agents, bool(t.joint_acting)),
             frames_per_batch=int(t.steps_per_batch) * self.base_env.num_envs,
             total_frames=-1,
             env_device="cpu",
@@ -571,7 +580,8 @@ class SelfPlayTraining:
                     break
                 counters["env_steps"] += batch.numel()
                 opponent = self.pool.opponent if self.pool is not None else None
-                learners = [g for g in self.agents if g != opponent]  # a snapshot does not learn
+                # neither a snapshot nor a fixed team learns
+                learners = [g for g in self.agents if g != opponent and g not in self.fixed]
                 n_step, gamma = int(t.n_step), float(self.cfg.algo.gamma)
                 # what is learned from: the batch with team-mixed and distance-shaped rewards
                 # (the logs keep the env's own rewards)

@@ -1,0 +1,70 @@
+"""``train.fixed_opponents``: one group played by a fixed team while the other learns."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import compose_config, tiny
+
+from gamfq_trl.evaluation.opponents import ChaserPolicy, ScriptedPolicy
+from gamfq_trl.training.episode_stats import read_episode_log
+from gamfq_trl.training.train import SelfPlayTraining
+
+SMALL = ["algo.hidden=16", "algo.gat_hidden=16", "train.eval_every=0"]
+
+
+def _params(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def test_fixed_group_plays_the_fixed_team_and_does_not_learn(tmp_path):
+    cfg = compose_config(
+        [*tiny("predator_prey"), *SMALL, "+train.fixed_opponents.predator=scripted"]
+    )
+    run = SelfPlayTraining(cfg, tmp_path / "run")
+    assert isinstance(run.fixed["predator"], ScriptedPolicy)
+    assert run.fixed["predator"] in list(run.collector.policy.modules())
+    before = {g: _params(a.loss) for g, a in run.agents.items()}
+    run.run()
+    after = {g: _params(a.loss) for g, a in run.agents.items()}
+    assert all(torch.equal(before["predator"][k], v) for k, v in after["predator"].items())
+    assert any(not torch.equal(before["prey"][k], v) for k, v in after["prey"].items())
+    assert len(run.buffers["predator"]) == 0 and len(run.buffers["prey"]) > 0
+    records = read_episode_log(tmp_path / "run" / "episodes.jsonl")
+    assert records and all("prey/loss" in r and "predator/loss" not in r for r in records)
+
+
+def test_the_other_group_can_be_fixed_too(tmp_path):
+    cfg = compose_config([*tiny("predator_prey"), *SMALL, "+train.fixed_opponents.prey=chaser"])
+    run = SelfPlayTraining(cfg, tmp_path / "run")
+    assert isinstance(run.fixed["prey"], ChaserPolicy) and set(run.fixed) == {"prey"}
+
+
+@pytest.mark.parametrize(
+    ("task", "overrides", "pattern"),
+    [
+        ("predator_prey", ["+train.fixed_opponents.wolf=scripted"], r"names \['wolf'\]"),
+        ("predator_prey", ["+train.fixed_opponents.prey=bot"], r"prey='bot' is not a fixed"),
+        (
+            "predator_prey",
+            ["+train.fixed_opponents.prey=random", "+train.fixed_opponents.predator=random"],
+            r"fixes every group",
+        ),
+        (
+            "battle",
+            ["train.shared_network=true", "+train.fixed_opponents.red=scripted"],
+            r"train.shared_network=false",
+        ),
+        (
+            "predator_prey",
+            ["+train.fixed_opponents.prey=scripted", "train.opponent_pool=2"],
+            r"opponent pool",
+        ),
+    ],
+)
+def test_bad_fixed_opponents_are_one_line_errors(tmp_path, task, overrides, pattern):
+    cfg = compose_config([*tiny(task), *SMALL, *overrides])
+    with pytest.raises(ValueError, match=pattern) as err:
+        SelfPlayTraining(cfg, tmp_path / "run")
+    assert "\n" not in str(err.value)
+    assert not (tmp_path / "run").exists()
