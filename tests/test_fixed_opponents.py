@@ -7,7 +7,10 @@ import torch
 from conftest import compose_config, tiny
 
 from gamfq_trl.evaluation.opponents import ChaserPolicy, ScriptedPolicy
+from gamfq_trl.training import train
 from gamfq_trl.training.episode_stats import read_episode_log
+from gamfq_trl.training.fixed_opponents import GreedyPolicy
+from gamfq_trl.training.pool_from import pool_members
 from gamfq_trl.training.train import SelfPlayTraining
 
 SMALL = ["algo.hidden=16", "algo.gat_hidden=16", "train.eval_every=0"]
@@ -40,11 +43,40 @@ def test_the_other_group_can_be_fixed_too(tmp_path):
     assert isinstance(run.fixed["prey"], ChaserPolicy) and set(run.fixed) == {"prey"}
 
 
+def test_a_trained_run_can_be_the_fixed_team(tmp_path):
+    train(compose_config([*tiny("predator_prey"), *SMALL]), tmp_path / "first")
+    cfg = compose_config(
+        [*tiny("predator_prey"), *SMALL, f"+train.fixed_opponents.predator={tmp_path / 'first'}"]
+    )
+    run = SelfPlayTraining(cfg, tmp_path / "run")
+    fixed = run.fixed["predator"]
+    assert isinstance(fixed, GreedyPolicy)
+    final = tmp_path / "first" / "checkpoints" / "final.pt"
+    want = pool_members([final], lambda: run._fresh_agents(torch.device("cpu")), *_ids(cfg))
+    played = fixed.policy.state_dict()
+    assert all(torch.equal(played[k], v) for k, v in want["predator"][0].items())
+    own = run.agents["predator"].policy.state_dict()
+    assert any(not torch.equal(own[k], v) for k, v in want["predator"][0].items())
+    td = run.base_env.reset()
+    first, second = fixed(td.clone()), fixed(td.clone())
+    assert torch.equal(first["predator", "action"], second["predator", "action"])  # greedy
+    run.run()
+    assert len(run.buffers["predator"]) == 0 and len(run.buffers["prey"]) > 0
+
+
+def _ids(cfg) -> tuple[str, str]:
+    return cfg.env.task, cfg.algo.name
+
+
 @pytest.mark.parametrize(
     ("task", "overrides", "pattern"),
     [
         ("predator_prey", ["+train.fixed_opponents.wolf=scripted"], r"names \['wolf'\]"),
-        ("predator_prey", ["+train.fixed_opponents.prey=bot"], r"prey='bot' is not a fixed"),
+        (
+            "predator_prey",
+            ["+train.fixed_opponents.prey=bot"],
+            r"prey='bot' is neither a fixed team",
+        ),
         (
             "predator_prey",
             ["+train.fixed_opponents.prey=random", "+train.fixed_opponents.predator=random"],

@@ -83,8 +83,9 @@ class TrainConfig:
         chase_reward: the same for every attacking group: minus the fraction at distance R
             or more from the nearest enemy, 0 in contact.
         fixed_opponents: a diagnostic, off by default (``{}``: pure self-play): group ->
-            fixed team (``random``, ``chaser``, ``scripted``) that plays that group for the
-            whole run; it does not learn, the other group learns against it. See
+            fixed team (``random``, ``chaser``, ``scripted``, or a trained run's checkpoint /
+            run directory) that plays that group for the whole run; it does not learn, the
+            other group learns against it. See
             :mod:`gamfq_trl.training.fixed_opponents`.
     """
 

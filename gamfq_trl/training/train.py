@@ -484,7 +484,12 @@ class SelfPlayTraining:
             env = TransformedEnv(env, Compose(*[p.clone() for p in primers]))
         self.acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
         # train.fixed_opponents (a diagnostic): these groups are played by a fixed team
-        self.fixed = fixed_opponent_policies(self.base_env, dict(t.get("fixed_opponents") or {}))
+        self.fixed = fixed_opponent_policies(
+            self.base_env,
+            dict(t.get("fixed_opponents") or {}),
+            lambda: self._fresh_agents(device),
+            cfg.algo.name,
+        )
         self.pool = None
         if int(t.opponent_pool) > 0 or t.pool_from:
             fixed = pool_members(
