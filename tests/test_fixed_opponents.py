@@ -9,7 +9,7 @@ from conftest import compose_config, tiny
 from gamfq_trl.evaluation.opponents import ChaserPolicy, ScriptedPolicy
 from gamfq_trl.training import train
 from gamfq_trl.training.episode_stats import read_episode_log
-from gamfq_trl.training.fixed_opponents import GreedyPolicy
+from gamfq_trl.training.fixed_opponents import FixedMixture, GreedyPolicy
 from gamfq_trl.training.pool_from import pool_members
 from gamfq_trl.training.train import SelfPlayTraining
 
@@ -64,6 +64,37 @@ def test_a_trained_run_can_be_the_fixed_team(tmp_path):
     assert len(run.buffers["predator"]) == 0 and len(run.buffers["prey"]) > 0
 
 
+def test_a_list_is_a_mixture_drawn_per_batch(tmp_path):
+    train(compose_config([*tiny("predator_prey"), *SMALL]), tmp_path / "first")
+    members = f"[chaser,{tmp_path / 'first'}]"
+    cfg = compose_config(
+        [
+            *tiny("predator_prey"),
+            *SMALL,
+            "train.episodes=6",
+            f"+train.fixed_opponents.predator={members}",
+        ]
+    )
+    run = SelfPlayTraining(cfg, tmp_path / "run")
+    mix = run.fixed["predator"]
+    assert isinstance(mix, FixedMixture) and mix.out_keys == [("predator", "action")]
+    assert isinstance(mix.members[0], ChaserPolicy) and isinstance(mix.members[1], GreedyPolicy)
+    td = run.base_env.reset()
+    actions = []
+    for i in range(2):
+        mix.current = i
+        actions.append(mix(td.clone())["predator", "action"])
+    expected = mix.members[0](td.clone())["predator", "action"]
+    assert torch.equal(actions[0], expected)  # member 0 plays when drawn
+    assert set(mix(td.clone()).keys(True)) == set(td.keys(True)) | {("predator", "action")}
+    drawn = []
+    original = mix.draw
+    mix.draw = lambda: drawn.append(original()) or drawn[-1]  # type: ignore[method-assign]
+    run.run()
+    assert len(drawn) >= 2 and set(drawn) <= {0, 1}
+    assert len(run.buffers["predator"]) == 0 and len(run.buffers["prey"]) > 0
+
+
 def _ids(cfg) -> tuple[str, str]:
     return cfg.env.task, cfg.algo.name
 
@@ -77,6 +108,8 @@ def _ids(cfg) -> tuple[str, str]:
             ["+train.fixed_opponents.prey=bot"],
             r"prey='bot' is neither a fixed team",
         ),
+        ("predator_prey", ["+train.fixed_opponents.prey=[chaser,bot]"], r"prey='bot' is neither"),
+        ("predator_prey", ["+train.fixed_opponents.prey=[]"], r"prey is an empty list"),
         (
             "predator_prey",
             ["+train.fixed_opponents.prey=random", "+train.fixed_opponents.predator=random"],

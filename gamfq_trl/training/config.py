@@ -4,6 +4,7 @@ rejected by Hydra before anything runs)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, make_dataclass
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
@@ -84,8 +85,8 @@ class TrainConfig:
             or more from the nearest enemy, 0 in contact.
         fixed_opponents: a diagnostic, off by default (``{}``: pure self-play): group ->
             fixed team (``random``, ``chaser``, ``scripted``, or a trained run's checkpoint /
-            run directory) that plays that group for the whole run; it does not learn, the
-            other group learns against it. See
+            run directory, or a list of these: one drawn per collector batch) that plays that
+            group for the whole run; it does not learn, the other group learns against it. See
             :mod:`gamfq_trl.training.fixed_opponents`.
     """
 
@@ -120,7 +121,7 @@ class TrainConfig:
     eval_weights: str = "target"
     average_last: int = 0
     snapshot_every: int = 50
-    fixed_opponents: dict[str, str] = field(default_factory=dict)
+    fixed_opponents: dict[str, Any] = field(default_factory=dict)
 
 
 def algo_schema(name: str) -> type:

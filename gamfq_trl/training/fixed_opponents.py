@@ -12,15 +12,21 @@ opponent::
 
     python scripts/train.py env=predator_prey +train.fixed_opponents.predator=scripted
     python scripts/train.py env=predator_prey +train.fixed_opponents.predator=runs/pp/s0
+    python scripts/train.py env=predator_prey '+train.fixed_opponents.predator=[chaser,runs/pp/s0]'
+
+A list is a mixture (:class:`FixedMixture`): one of its members, drawn uniformly for every
+collector batch, plays the group (does a partner mix transfer better than one partner?).
 
 The fixed group's own networks are built and saved untrained, so its in-training evaluations
 and face-offs mean nothing; score the learning group only (``pp_compare.py`` reads both
 halves). A resumed run rebuilds the fixed team, so the one-step memory of ``chaser`` /
-``scripted`` (their unsticking move) restarts at the resume point.
+``scripted`` (their unsticking move) restarts at the resume point, and a mixture's draws
+restart from the run's seed: such a resume is not exact.
 """
 
 from __future__ import annotations
 
+import random
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,13 +34,20 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, set_interaction_type
+from torch import nn
 
 from gamfq_trl.algorithms import GroupAgent
 from gamfq_trl.evaluation.opponents import OPPONENTS, ChaserPolicy, RandomPolicy, ScriptedPolicy
 from gamfq_trl.training.checkpoint import CHECKPOINT_DIR
 from gamfq_trl.training.pool_from import pool_members
 
-__all__ = ["GreedyPolicy", "check_fixed_opponents", "fixed_checkpoint", "fixed_opponent_policies"]
+__all__ = [
+    "FixedMixture",
+    "GreedyPolicy",
+    "check_fixed_opponents",
+    "fixed_checkpoint",
+    "fixed_opponent_policies",
+]
 
 
 class GreedyPolicy(TensorDictModuleBase):
@@ -52,6 +65,44 @@ class GreedyPolicy(TensorDictModuleBase):
         """Act with the wrapped policy under deterministic interaction (argmax actions)."""
         with set_interaction_type("deterministic"), torch.no_grad():
             return self.policy(tensordict)
+
+
+class FixedMixture(TensorDictModuleBase):
+    """Several fixed teams for one ``group``; :meth:`draw` picks the one that plays until the
+    next draw (the training loop draws once per collector batch, with ``rng``).
+
+    Only the group's action is written back, so every batch carries the same keys whoever
+    plays (a trained member's Q values and gates stay out of the collected data)."""
+
+    def __init__(self, group: str, members: Sequence[TensorDictModuleBase], rng: random.Random):
+        super().__init__()
+        if not members:
+            raise ValueError(f"train.fixed_opponents.{group} is an empty list")
+        self.group = group
+        self.members = nn.ModuleList(members)
+        self.rng = rng
+        self.current = 0
+        self.in_keys = sorted({k for m in members for k in m.in_keys}, key=str)
+        self.out_keys = [(group, "action")]
+
+    def draw(self) -> int:
+        """Pick the member that plays next; returns its index."""
+        self.current = self.rng.randrange(len(self.members))
+        return self.current
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Act with the current member on a copy; write only the group's action."""
+        member = self.members[self.current]
+        played = member(tensordict.select(*member.in_keys, strict=False).copy())
+        tensordict.set((self.group, "action"), played.get((self.group, "action")))
+        return tensordict
+
+
+def _entries(value: Any) -> list[str]:
+    """A ``train.fixed_opponents`` value as a list of team names / checkpoint paths."""
+    if isinstance(value, str):
+        return [value]
+    return [str(v) for v in value]
 
 
 def fixed_checkpoint(entry: str) -> Path | None:
@@ -80,13 +131,17 @@ def check_fixed_opponents(
             f"train.fixed_opponents names {unknown}, not groups of this task (groups "
             f"{list(groups)})"
         )
-    for group, kind in fixed.items():
-        if kind not in OPPONENTS and fixed_checkpoint(kind) is None:
-            raise ValueError(
-                f"train.fixed_opponents.{group}={kind!r} is neither a fixed team "
-                f"({', '.join(OPPONENTS)}) nor a checkpoint file or run directory with "
-                f"{CHECKPOINT_DIR}/final.pt"
-            )
+    for group, value in fixed.items():
+        entries = _entries(value)
+        if not entries:
+            raise ValueError(f"train.fixed_opponents.{group} is an empty list")
+        for kind in entries:
+            if kind not in OPPONENTS and fixed_checkpoint(kind) is None:
+                raise ValueError(
+                    f"train.fixed_opponents.{group}={kind!r} is neither a fixed team "
+                    f"({', '.join(OPPONENTS)}) nor a checkpoint file or run directory with "
+                    f"{CHECKPOINT_DIR}/final.pt"
+                )
     if set(fixed) == set(groups):
         raise ValueError(
             f"train.fixed_opponents={dict(fixed)} fixes every group: nothing would learn"
@@ -105,37 +160,57 @@ def check_fixed_opponents(
 
 def fixed_opponent_policies(
     env: Any,
-    fixed: Mapping[str, str],
+    fixed: Mapping[str, Any],
     build_agents: Callable[[], dict[str, GroupAgent]] | None = None,
     algo: str | None = None,
     generator: torch.Generator | None = None,
+    seed: int = 0,
 ) -> dict[str, TensorDictModuleBase]:
     """Group -> the fixed team's acting module for ``env`` (a ``make_env`` env): a fixed team
     as the face-offs build it (the task's sizes, speeds and action tables read from
     ``env``), or a trained run's group loaded into agents made by ``build_agents`` (this
-    run's algorithm ``algo``) and wrapped in :class:`GreedyPolicy`.
+    run's algorithm ``algo``) and wrapped in :class:`GreedyPolicy`; a list of them, a
+    :class:`FixedMixture` drawing with ``random.Random(seed)``.
 
     Raises a one-line ``ValueError`` for a checkpoint of another task or algorithm, one
     whose networks do not fit, or a recurrent one (its carried state is not primed)."""
     policies: dict[str, TensorDictModuleBase] = {}
-    for group, kind in fixed.items():
-        if kind not in OPPONENTS:
-            if build_agents is None or algo is None:
-                raise ValueError(f"train.fixed_opponents.{group}={kind!r} needs build_agents")
-            path = fixed_checkpoint(kind)
-            state = pool_members([path], build_agents, env.task.name, algo)[group][0]
-            agents = build_agents()
-            if agents[group].primers:
-                raise ValueError(
-                    f"train.fixed_opponents.{group}={kind!r}: a recurrent policy cannot be a "
-                    "fixed opponent (its carried state is not primed)"
-                )
-            agents[group].policy.load_state_dict(state)
-            policies[group] = GreedyPolicy(agents[group].policy)
-        elif kind == "random":
-            policies[group] = RandomPolicy(group, int(env.n_actions[group]), generator)
-        elif kind == "chaser":
-            policies[group] = ChaserPolicy.from_env(env, group, generator=generator)
+    for group, value in fixed.items():
+        if isinstance(value, str):
+            policies[group] = _fixed_policy(env, group, value, build_agents, algo, generator)
         else:
-            policies[group] = ScriptedPolicy.from_env(env, group, generator=generator)
+            members = [
+                _fixed_policy(env, group, kind, build_agents, algo, generator)
+                for kind in _entries(value)
+            ]
+            policies[group] = FixedMixture(group, members, random.Random(seed))
     return policies
+
+
+def _fixed_policy(
+    env: Any,
+    group: str,
+    kind: str,
+    build_agents: Callable[[], dict[str, GroupAgent]] | None,
+    algo: str | None,
+    generator: torch.Generator | None,
+) -> TensorDictModuleBase:
+    """One fixed team (a name of :data:`OPPONENTS` or a checkpoint) for ``group``."""
+    if kind not in OPPONENTS:
+        if build_agents is None or algo is None:
+            raise ValueError(f"train.fixed_opponents.{group}={kind!r} needs build_agents")
+        path = fixed_checkpoint(kind)
+        state = pool_members([path], build_agents, env.task.name, algo)[group][0]
+        agents = build_agents()
+        if agents[group].primers:
+            raise ValueError(
+                f"train.fixed_opponents.{group}={kind!r}: a recurrent policy cannot be a "
+                "fixed opponent (its carried state is not primed)"
+            )
+        agents[group].policy.load_state_dict(state)
+        return GreedyPolicy(agents[group].policy)
+    if kind == "random":
+        return RandomPolicy(group, int(env.n_actions[group]), generator)
+    if kind == "chaser":
+        return ChaserPolicy.from_env(env, group, generator=generator)
+    return ScriptedPolicy.from_env(env, group, generator=generator)

@@ -42,7 +42,11 @@ from gamfq_trl.training.checkpoint import (
 )
 from gamfq_trl.training.episode_stats import EpisodeLog, EpisodeTracker
 from gamfq_trl.training.evaluate import FIXED_OPPONENTS, evaluate_against_fixed
-from gamfq_trl.training.fixed_opponents import check_fixed_opponents, fixed_opponent_policies
+from gamfq_trl.training.fixed_opponents import (
+    FixedMixture,
+    check_fixed_opponents,
+    fixed_opponent_policies,
+)
 from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.nstep import n_step_transitions
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
@@ -489,7 +493,9 @@ class SelfPlayTraining:
             dict(t.get("fixed_opponents") or {}),
             lambda: self._fresh_agents(device),
             cfg.algo.name,
+            seed=int(cfg.seed),
         )
+        self._draw_fixed()
         self.pool = None
         if int(t.opponent_pool) > 0 or t.pool_from:
             fixed = pool_members(
@@ -686,7 +692,14 @@ class SelfPlayTraining:
             self.pool.snapshot()
         if self.pool is not None:
             self.pool.next_batch()
+        self._draw_fixed()
         self.set_progress()
+
+    def _draw_fixed(self) -> None:
+        """``train.fixed_opponents`` mixtures: draw the member that plays the next batch."""
+        for policy in self.fixed.values():
+            if isinstance(policy, FixedMixture):
+                policy.draw()
 
     def set_progress(self) -> None:
         """Anneal exploration over ``train.exploration_episodes`` and the learning rate over
