@@ -6,10 +6,16 @@ import pytest
 import torch
 from conftest import compose_config, tiny
 
+from gamfq_trl.envs import make_env
 from gamfq_trl.evaluation.opponents import ChaserPolicy, ScriptedPolicy
+from gamfq_trl.evaluation.runs import RunError
 from gamfq_trl.training import train
 from gamfq_trl.training.episode_stats import read_episode_log
-from gamfq_trl.training.fixed_opponents import FixedMixture, GreedyPolicy
+from gamfq_trl.training.fixed_opponents import (
+    FixedMixture,
+    GreedyPolicy,
+    fixed_opponent_policies,
+)
 from gamfq_trl.training.pool_from import pool_members
 from gamfq_trl.training.train import SelfPlayTraining
 
@@ -93,6 +99,24 @@ def test_a_list_is_a_mixture_drawn_per_batch(tmp_path):
     run.run()
     assert len(drawn) >= 2 and set(drawn) <= {0, 1}
     assert len(run.buffers["predator"]) == 0 and len(run.buffers["prey"]) > 0
+
+
+def test_loading_a_trained_partner_leaves_the_random_stream_alone(tmp_path):
+    train(compose_config([*tiny("predator_prey"), *SMALL]), tmp_path / "first")
+    env = make_env("predator_prey", n_predator=4, n_prey=4, map_size=16, seed=0)
+    before = torch.get_rng_state()
+    fixed_opponent_policies(env, {"predator": str(tmp_path / "first")})
+    assert torch.equal(torch.get_rng_state(), before)
+
+
+def test_a_run_of_another_task_is_a_one_line_error(tmp_path):
+    train(compose_config([*tiny("battle"), *SMALL]), tmp_path / "battle")
+    cfg = compose_config(
+        [*tiny("predator_prey"), *SMALL, f"+train.fixed_opponents.predator={tmp_path / 'battle'}"]
+    )
+    with pytest.raises(RunError, match="task 'battle', not predator_prey") as err:
+        SelfPlayTraining(cfg, tmp_path / "run")
+    assert "\n" not in str(err.value)
 
 
 def _ids(cfg) -> tuple[str, str]:

@@ -5,8 +5,9 @@ yardstick, not a teacher). This option answers a question self-play cannot: does
 to learn a behaviour because its learner cannot find it, or because the partner it learns
 against keeps moving? With ``train.fixed_opponents`` one group is played by a fixed team
 (``random``, ``chaser`` or ``scripted``, :mod:`gamfq_trl.evaluation.opponents`), or by that
-group of a trained run (a checkpoint file, or a run directory for its ``final.pt``; same task
-and algorithm, played greedily with the weights its run plays with), for the whole run; that
+group of a trained run (a run directory for its final networks, or a checkpoint file; same
+task, any algorithm, played greedily with the weights its run plays with, as face-offs play
+it), for the whole run; that
 group neither learns nor fills a replay buffer, and the other learns against a stationary
 opponent::
 
@@ -27,7 +28,7 @@ restart from the run's seed: such a resume is not exact.
 from __future__ import annotations
 
 import random
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,16 +37,13 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, set_interaction_type
 from torch import nn
 
-from gamfq_trl.algorithms import GroupAgent
-from gamfq_trl.evaluation.opponents import OPPONENTS, ChaserPolicy, RandomPolicy, ScriptedPolicy
-from gamfq_trl.training.checkpoint import CHECKPOINT_DIR
-from gamfq_trl.training.pool_from import pool_members
+from gamfq_trl.evaluation.opponents import OPPONENTS
+from gamfq_trl.evaluation.runs import load_run
 
 __all__ = [
     "FixedMixture",
     "GreedyPolicy",
     "check_fixed_opponents",
-    "fixed_checkpoint",
     "fixed_opponent_policies",
 ]
 
@@ -99,30 +97,21 @@ class FixedMixture(TensorDictModuleBase):
 
 
 def _entries(value: Any) -> list[str]:
-    """A ``train.fixed_opponents`` value as a list of team names / checkpoint paths."""
+    """A ``train.fixed_opponents`` value as a list of team names / run paths."""
     if isinstance(value, str):
         return [value]
     return [str(v) for v in value]
 
 
-def fixed_checkpoint(entry: str) -> Path | None:
-    """The checkpoint file behind a ``train.fixed_opponents`` value that is not a fixed
-    team's name: the file itself, or a run directory's ``checkpoints/final.pt``; ``None``
-    when neither exists."""
-    path = Path(entry)
-    if path.is_file():
-        return path
-    final = path / CHECKPOINT_DIR / "final.pt"
-    return final if final.is_file() else None
-
-
 def check_fixed_opponents(
-    fixed: Mapping[str, str], groups: Sequence[str], shared_network: bool, pool: bool
+    fixed: Mapping[str, Any], groups: Sequence[str], shared_network: bool, pool: bool
 ) -> None:
     """Raise a one-line ``ValueError`` for a ``train.fixed_opponents`` that cannot work: an
-    unknown group or team, every group fixed, a network shared by both groups (the fixed
-    group's side would stop training the other's network), or an opponent pool (it swaps
-    the learning group's partner for snapshots)."""
+    unknown group, team or path, an empty list, every group fixed, a network shared by both
+    groups (the fixed group's side would stop training the other's network), or an opponent
+    pool (it swaps the learning group's partner for snapshots). A path is only checked to
+    exist here; :func:`fixed_opponent_policies` loads it (as face-offs do, one-line
+    :class:`~gamfq_trl.evaluation.runs.RunError` if it is no run of this task)."""
     if not fixed:
         return
     unknown = sorted(set(fixed) - set(groups))
@@ -136,11 +125,10 @@ def check_fixed_opponents(
         if not entries:
             raise ValueError(f"train.fixed_opponents.{group} is an empty list")
         for kind in entries:
-            if kind not in OPPONENTS and fixed_checkpoint(kind) is None:
+            if kind not in OPPONENTS and not Path(kind).exists():
                 raise ValueError(
                     f"train.fixed_opponents.{group}={kind!r} is neither a fixed team "
-                    f"({', '.join(OPPONENTS)}) nor a checkpoint file or run directory with "
-                    f"{CHECKPOINT_DIR}/final.pt"
+                    f"({', '.join(OPPONENTS)}) nor a run directory or checkpoint file"
                 )
     if set(fixed) == set(groups):
         raise ValueError(
@@ -159,58 +147,39 @@ def check_fixed_opponents(
 
 
 def fixed_opponent_policies(
-    env: Any,
-    fixed: Mapping[str, Any],
-    build_agents: Callable[[], dict[str, GroupAgent]] | None = None,
-    algo: str | None = None,
-    generator: torch.Generator | None = None,
-    seed: int = 0,
+    env: Any, fixed: Mapping[str, Any], seed: int = 0
 ) -> dict[str, TensorDictModuleBase]:
-    """Group -> the fixed team's acting module for ``env`` (a ``make_env`` env): a fixed team
-    as the face-offs build it (the task's sizes, speeds and action tables read from
-    ``env``), or a trained run's group loaded into agents made by ``build_agents`` (this
-    run's algorithm ``algo``) and wrapped in :class:`GreedyPolicy`; a list of them, a
-    :class:`FixedMixture` drawing with ``random.Random(seed)``.
+    """Group -> the acting module of its fixed team for ``env`` (a ``make_env`` env), built as
+    face-offs build their sides (:func:`~gamfq_trl.evaluation.runs.load_run` and
+    :meth:`~gamfq_trl.evaluation.runs.LoadedRun.group_policy`): a fixed team reads the
+    task's sizes and action tables from ``env``; a trained run (of this task, any
+    algorithm) plays its final networks with its ``train.eval_weights``, wrapped in
+    :class:`GreedyPolicy`; a list of them is a :class:`FixedMixture` drawing with
+    ``random.Random(seed)``. Loading runs outside torch's global random stream, so the
+    learning group's draws do not depend on what its partner is.
 
-    Raises a one-line ``ValueError`` for a checkpoint of another task or algorithm, one
-    whose networks do not fit, or a recurrent one (its carried state is not primed)."""
+    Raises a one-line ``ValueError`` for a run of another task or a recurrent one (its
+    carried state is not primed)."""
     policies: dict[str, TensorDictModuleBase] = {}
     for group, value in fixed.items():
+        members = [_fixed_policy(env, group, kind) for kind in _entries(value)]
         if isinstance(value, str):
-            policies[group] = _fixed_policy(env, group, value, build_agents, algo, generator)
+            policies[group] = members[0]
         else:
-            members = [
-                _fixed_policy(env, group, kind, build_agents, algo, generator)
-                for kind in _entries(value)
-            ]
             policies[group] = FixedMixture(group, members, random.Random(seed))
     return policies
 
 
-def _fixed_policy(
-    env: Any,
-    group: str,
-    kind: str,
-    build_agents: Callable[[], dict[str, GroupAgent]] | None,
-    algo: str | None,
-    generator: torch.Generator | None,
-) -> TensorDictModuleBase:
-    """One fixed team (a name of :data:`OPPONENTS` or a checkpoint) for ``group``."""
-    if kind not in OPPONENTS:
-        if build_agents is None or algo is None:
-            raise ValueError(f"train.fixed_opponents.{group}={kind!r} needs build_agents")
-        path = fixed_checkpoint(kind)
-        state = pool_members([path], build_agents, env.task.name, algo)[group][0]
-        agents = build_agents()
-        if agents[group].primers:
-            raise ValueError(
-                f"train.fixed_opponents.{group}={kind!r}: a recurrent policy cannot be a "
-                "fixed opponent (its carried state is not primed)"
-            )
-        agents[group].policy.load_state_dict(state)
-        return GreedyPolicy(agents[group].policy)
-    if kind == "random":
-        return RandomPolicy(group, int(env.n_actions[group]), generator)
-    if kind == "chaser":
-        return ChaserPolicy.from_env(env, group, generator=generator)
-    return ScriptedPolicy.from_env(env, group, generator=generator)
+def _fixed_policy(env: Any, group: str, kind: str) -> TensorDictModuleBase:
+    """One fixed team (a name of :data:`OPPONENTS` or a run path) for ``group``."""
+    with torch.random.fork_rng():  # rebuilding a run's networks draws initial weights
+        run = load_run(kind, task=env.task.name)
+        policy, primers = run.group_policy(env, group)
+    if run.is_fixed:
+        return policy
+    if primers:
+        raise ValueError(
+            f"train.fixed_opponents.{group}={kind!r}: a recurrent policy cannot be a fixed "
+            "opponent (its carried state is not primed)"
+        )
+    return GreedyPolicy(policy)

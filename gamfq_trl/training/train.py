@@ -489,11 +489,7 @@ class SelfPlayTraining:
         self.acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
         # train.fixed_opponents (a diagnostic): these groups are played by a fixed team
         self.fixed = fixed_opponent_policies(
-            self.base_env,
-            dict(t.get("fixed_opponents") or {}),
-            lambda: self._fresh_agents(device),
-            cfg.algo.name,
-            seed=int(cfg.seed),
+            self.base_env, dict(t.get("fixed_opponents") or {}), seed=int(cfg.seed)
         )
         self._draw_fixed()
         self.pool = None
