@@ -28,7 +28,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--which",
         default="final",
-        help="final | best | last | averaged | policy (published networks) | epNNNNN (a snapshot)",
+        help="final | best | last | averaged | policy (published networks) | epNNNNN (a snapshot) | lineageK (train.population)",
     )
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--task", default=None, help="task, needed only when both are fixed")

@@ -44,7 +44,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run", help="a predator_prey training run directory")
-    p.add_argument("--which", default="final", help="final | best | last | averaged | epNNNNN")
+    p.add_argument(
+        "--which", default="final", help="final | best | last | averaged | epNNNNN | lineageK"
+    )
     p.add_argument(
         "--opponent",
         default="scripted",

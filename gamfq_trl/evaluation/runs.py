@@ -121,10 +121,10 @@ def _first_line(err: BaseException | str) -> str:
 
 
 def _resolve_checkpoint(path: Path, which: str) -> Path:
-    if which not in CHECKPOINT_NAMES and not re.fullmatch(r"ep\d+", which):
+    if which not in CHECKPOINT_NAMES and not re.fullmatch(r"ep\d+|lineage\d+", which):
         raise RunError(
-            f"which={which!r} is not allowed; expected one of {CHECKPOINT_NAMES} or a "
-            "snapshot name epNNNNN (train.snapshot_every)"
+            f"which={which!r} is not allowed; expected one of {CHECKPOINT_NAMES}, a "
+            "snapshot name epNNNNN (train.snapshot_every) or lineageK (train.population)"
         )
     if path.is_file() and path.suffix == ".pt":
         return path

@@ -69,18 +69,24 @@ def save_checkpoint(
         "format": 1,
         "config": config,
         "counters": dict(counters),
-        "groups": {
-            g: {
-                "loss": a.loss.state_dict(),
-                "optimizer": a.optimizer.state_dict() if a.optimizer else None,
-            }
-            for g, a in agents.items()
-        },
+        "groups": agents_state(agents),
         "rng": rng_state(),
         **(extra or {}),
     }
     write_atomic(state, path, keep_previous)
     return path
+
+
+def agents_state(agents: dict[str, GroupAgent]) -> dict[str, Any]:
+    """Group -> its loss module's state (networks and target) and optimizer state: a
+    checkpoint's ``"groups"`` entry, read back by :func:`load_agents`."""
+    return {
+        g: {
+            "loss": a.loss.state_dict(),
+            "optimizer": a.optimizer.state_dict() if a.optimizer else None,
+        }
+        for g, a in agents.items()
+    }
 
 
 def write_atomic(obj: Any, path: Path, keep_previous: bool = False) -> None:

@@ -88,6 +88,12 @@ class TrainConfig:
             run directory, or a list of these: one drawn per collector batch) that plays that
             group for the whole run; it does not learn, the other group learns against it. See
             :mod:`gamfq_trl.training.fixed_opponents`.
+        population: self-play lineages per group (1: plain self-play). With ``N > 1`` each
+            group has ``N`` lineages (own networks, optimizer, replay buffer); one per group,
+            drawn for every collector batch, plays and learns, so every lineage meets every
+            lineage of the other group. Lineage 0 is the run's result (``final.pt``); the
+            others are ``checkpoints/lineage<k>.pt``. Not with a shared network, an opponent
+            pool, fixed opponents or a warm start. See :mod:`gamfq_trl.training.population`.
     """
 
     episodes: int = 400
@@ -122,6 +128,7 @@ class TrainConfig:
     average_last: int = 0
     snapshot_every: int = 50
     fixed_opponents: dict[str, Any] = field(default_factory=dict)
+    population: int = 1
 
 
 def algo_schema(name: str) -> type:

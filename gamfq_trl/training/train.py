@@ -34,6 +34,7 @@ from gamfq_trl.algorithms.base import group_discount
 from gamfq_trl.envs import make_env, make_task
 from gamfq_trl.training.checkpoint import (
     CHECKPOINT_DIR,
+    agents_state,
     load_agents,
     previous_path,
     read_last_checkpoint,
@@ -51,6 +52,7 @@ from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.nstep import n_step_transitions
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
 from gamfq_trl.training.pool_from import pool_checkpoints, pool_members
+from gamfq_trl.training.population import Population, check_population, lineage_name
 from gamfq_trl.training.run_state import (
     StopSignals,
     TrainingInterrupted,
@@ -167,6 +169,13 @@ def validate_config(cfg: DictConfig) -> None:
         use_shared_network(cfg),
         bool(int(t.opponent_pool) or t.pool_from),
     )
+    check_population(
+        int(t.population),
+        use_shared_network(cfg),
+        bool(int(t.opponent_pool) or t.pool_from),
+        bool(t.get("fixed_opponents")),
+        bool(t.init_from) and not t.resume,
+    )
 
 
 def snapshot_name(episode: int) -> str:
@@ -218,13 +227,16 @@ def build_agents(env: Any, cfg: DictConfig, device: torch.device) -> dict[str, G
     return agents
 
 
-def set_learning_rate(agents: dict[str, GroupAgent], algo: Any, fraction: float) -> None:
-    """``algo.lr_end``: the learning rate ``fraction`` of the way from ``lr`` to ``lr_end``."""
+def set_learning_rate(
+    agents: dict[str, GroupAgent] | list[GroupAgent], algo: Any, fraction: float
+) -> None:
+    """``algo.lr_end``: the learning rate ``fraction`` of the way from ``lr`` to ``lr_end``
+    (``agents``: a group -> agent dict, or a list of agents)."""
     lr_end = algo.get("lr_end", None)
     if lr_end is None:
         return
     lr = float(algo.lr) + min(max(fraction, 0.0), 1.0) * (float(lr_end) - float(algo.lr))
-    for agent in agents.values():
+    for agent in agents.values() if isinstance(agents, dict) else agents:
         if agent.optimizer is not None:
             for group in agent.optimizer.param_groups:
                 group["lr"] = lr
@@ -384,6 +396,12 @@ def read_resume(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict[str, Any] | 
     if used.name != "last.pt":  # an unreadable last.pt must not become last.prev.pt
         (run_dir / CHECKPOINT_DIR / "last.pt").unlink(missing_ok=True)
     saved = state["config"]
+    size, saved_size = int(cfg.train.population), int(saved["train"].get("population", 1))
+    if size != saved_size:
+        raise ValueError(
+            f"train.resume={run_dir}: it trained train.population={saved_size} lineages, this "
+            f"run asks for {size}; resume with train.population={saved_size}"
+        )
     for key in ("env", "algo"):
         mine = OmegaConf.to_container(cfg[key], resolve=True)
         theirs = {**LEGACY_OPTIONS.get(key, {}), **saved[key]}
@@ -478,6 +496,13 @@ class SelfPlayTraining:
             self.base_env.task, float(t.flee_reward), float(t.chase_reward), kind="reward"
         )
         agents = self._fresh_agents(device)
+        # train.population: more lineages, built after the first (N = 1 draws nothing more)
+        lineages = [agents] + [self._fresh_agents(device) for _ in range(int(t.population) - 1)]
+        self.population = Population(
+            lineages,
+            lambda members: make_buffers(members, t, device),
+            random.Random(int(cfg.seed) + 15485863),
+        )
         # each group's discount (algo.group_gamma, else algo.gamma), for the shaping terms
         self.discounts = {g: group_discount(cfg.algo, g) for g in agents}
         self.agents = agents
@@ -486,7 +511,8 @@ class SelfPlayTraining:
         env = self.base_env
         if primers:
             env = TransformedEnv(env, Compose(*[p.clone() for p in primers]))
-        self.acting = {g: SwitchablePolicy(a.policy) for g, a in agents.items()}
+        switches = self.population.switches if len(lineages) > 1 else {}
+        self.acting = {g: SwitchablePolicy(switches.get(g, a.policy)) for g, a in agents.items()}
         # train.fixed_opponents (a diagnostic): these groups are played by a fixed team
         self.fixed = fixed_opponent_policies(
             self.base_env, dict(t.get("fixed_opponents") or {}), seed=int(cfg.seed)
@@ -516,11 +542,15 @@ class SelfPlayTraining:
             )
         if resume_state is not None:
             load_agents(resume_state, agents)
+            for k, members in enumerate(lineages[1:]):
+                load_agents({"groups": resume_state["lineages"][k]}, members)
+            if "population" in resume_state:
+                self.population.load_state_dict(resume_state["population"])
             self.counters.update(resume_state["counters"])
             if self.pool is not None and "pool" in resume_state:
                 self.pool.load_state_dict(resume_state["pool"])
 
-        self.buffers = make_buffers(agents, t, device)
+        self._draw_lineages(draw=False)  # lineage 0 first; a resumed run: the saved draw
         self.collector = Collector(
             env,
             acting_policy({**self.acting, **self.fixed}, agents, bool(t.joint_acting)),
@@ -556,7 +586,7 @@ class SelfPlayTraining:
                 state["run"],
                 self.collector,
                 self.base_env,
-                self.buffers,
+                self.population.named_buffers(),
                 self.tracker,
                 self.pool,
                 self.acting,
@@ -635,6 +665,8 @@ class SelfPlayTraining:
             counters["episodes"] += 1
             ep = counters["episodes"]
             rec.update(stats)
+            if self.population.size > 1:
+                rec.update({f"{g}/lineage": k for g, k in self.population.current.items()})
             rec.update(self.loss_log)
             rec.update(
                 episode=ep,
@@ -668,7 +700,7 @@ class SelfPlayTraining:
         saves ``best.pt``. Returns the ``eval/...`` entries for the episode's record."""
         t = self.cfg.train
         self.eval_log = evaluate_against_fixed(
-            self.agents,
+            self.population.lineages[0],
             self.config_dict,
             self.run_dir,
             list(t.eval_opponents),
@@ -689,7 +721,17 @@ class SelfPlayTraining:
         if self.pool is not None:
             self.pool.next_batch()
         self._draw_fixed()
+        self._draw_lineages()
         self.set_progress()
+
+    def _draw_lineages(self, draw: bool = True) -> None:
+        """``train.population``: draw the lineage of each group that plays and learns the
+        next batch (with ``draw=False``, keep the current one); ``self.agents`` and
+        ``self.buffers`` follow it."""
+        if draw:
+            self.population.draw()
+        self.agents = self.population.agents()
+        self.buffers = self.population.current_buffers()
 
     def _draw_fixed(self) -> None:
         """``train.fixed_opponents`` mixtures: draw the member that plays the next batch."""
@@ -701,21 +743,25 @@ class SelfPlayTraining:
         """Anneal exploration over ``train.exploration_episodes`` and the learning rate over
         ``train.episodes`` to the episodes done."""
         t, episodes = self.cfg.train, self.counters["episodes"]
-        for a in self.agents.values():
+        every = self.population.all_agents()  # every lineage follows the run's schedule
+        for a in every:
             a.set_progress(episodes / max(1, int(t.exploration_episodes)))
-        set_learning_rate(self.agents, self.cfg.algo, episodes / int(t.episodes))
+        set_learning_rate(every, self.cfg.algo, episodes / int(t.episodes))
 
     def checkpoint(self, name: str) -> None:
         """Save ``name``; ``last.pt`` also gets the run state (call at a batch boundary)."""
-        pool = self.pool
+        pool, population = self.pool, self.population
         extra: dict[str, Any] = {"pool": pool.state_dict()} if pool is not None else {}
+        if name == "last.pt" and population.size > 1:
+            extra["lineages"] = [agents_state(m) for m in population.lineages[1:]]
+            extra["population"] = population.state_dict()
         if name == "last.pt":
             loop = {"loss_log": self.loss_log, "eval_log": self.eval_log, "last": self.last}
             loop["wall_time"] = time.time() - self.start
             extra["run"] = capture_run_state(
                 self.collector,
                 self.base_env,
-                self.buffers,
+                self.population.named_buffers(),
                 self.tracker,
                 pool,
                 self.acting,
@@ -724,7 +770,7 @@ class SelfPlayTraining:
             )
         save_checkpoint(
             self.ckpt_dir / name,
-            self.agents,
+            population.lineages[0],  # the run's result; the others: lineage<k>.pt at the end
             self.counters,
             self.config_dict,
             extra,
@@ -736,6 +782,10 @@ class SelfPlayTraining:
         snapshot exists: a run shorter than ``snapshot_every`` has none), ``best.pt`` when no
         evaluation wrote one, and drop ``last.prev.pt`` (half the disk)."""
         self.checkpoint("final.pt")
+        for k, members in enumerate(self.population.lineages[1:], start=1):
+            save_checkpoint(
+                self.ckpt_dir / f"{lineage_name(k)}.pt", members, self.counters, self.config_dict
+            )
         if int(self.cfg.train.average_last) and snapshot_files(self.ckpt_dir):
             average_snapshots(self.ckpt_dir, int(self.cfg.train.average_last))
         previous_path(self.ckpt_dir / "last.pt").unlink(missing_ok=True)
