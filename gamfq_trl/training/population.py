@@ -16,7 +16,9 @@ episodes for as many updates per lineage).
 Lineage 0 is the run's result: ``final.pt``, ``best.pt``, the snapshots and the in-training
 evaluations hold and play it; the others are written at the end as
 ``checkpoints/lineage<k>.pt`` (play one with ``scripts/faceoff.py RUN OPP --which lineage1``),
-and ``last.pt`` holds all of them for an exact resume.
+and ``last.pt`` holds all of them for an exact resume. Each episode's record in
+``episodes.jsonl`` has ``<group>/lineage``: the lineage that played the batch in which the
+episode ended (episodes straddle batches).
 
 Why not torchrl's ``MultiAgentMLP(n_agents=...)`` stacks or ``tensordict``'s ``vmap`` over
 stacked parameters: only one lineage per group plays a batch, so there is nothing to batch
