@@ -106,3 +106,45 @@ def test_options_a_population_cannot_combine_with_fail_fast(tmp_path, extra, mes
     with pytest.raises(ValueError, match=message):
         train(compose_config(opts), tmp_path / "run")
     assert not (tmp_path / "run").exists()  # before anything is written
+
+
+# train.alternate_every: the groups take turns to learn
+ALT = [o for o in POP if "population" not in o]
+
+
+def test_only_the_group_whose_turn_it_is_learns(tmp_path):
+    run = SelfPlayTraining(compose_config([*ALT, "train.alternate_every=100"]), tmp_path / "a")
+    before = {g: _params(a.loss) for g, a in run.agents.items()}
+    run.run()  # 6 episodes: all in the predators' first turn
+    assert _moved(before["predator"], run.agents["predator"].loss)
+    assert not _moved(before["prey"], run.agents["prey"].loss)
+    assert len(run.buffers["prey"]) == 0 and len(run.buffers["predator"]) > 0
+    assert {r["learning_group"] for r in rows(tmp_path / "a")} == {"predator"}
+
+
+def test_turns_alternate_and_combine_with_a_population(tmp_path):
+    opts = [*POP, "train.alternate_every=2", "train.episodes=8"]
+    run = SelfPlayTraining(compose_config(opts), tmp_path / "b")
+    run.run()
+    records = rows(tmp_path / "b")
+    assert {r["learning_group"] for r in records} == {"predator", "prey"}
+    # a batch's turn is set by the episodes done before it: predators from 0, 4, ...
+    steps = run.counters["env_steps"]
+    learned = {g: sum(len(b[g]) for b in run.population.buffers) for g in ("predator", "prey")}
+    assert 0 < learned["predator"] < steps and 0 < learned["prey"] < steps
+    assert learned["predator"] + learned["prey"] == steps  # each batch: one group's turn
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["train.alternate_every=-1"], "train.alternate_every=-1 must be >= 0"),
+        (["train.alternate_every=5", "train.opponent_pool=2"], "an opponent pool"),
+        (["train.alternate_every=5", "+train.fixed_opponents.prey=chaser"], "fixed opponents"),
+    ],
+    ids=["negative", "pool", "fixed"],
+)
+def test_bad_alternation_fails_fast(tmp_path, extra, message):
+    with pytest.raises(ValueError, match=message):
+        train(compose_config([*ALT, *extra]), tmp_path / "run")
+    assert not (tmp_path / "run").exists()

@@ -94,6 +94,14 @@ class TrainConfig:
             lineage of the other group. Lineage 0 is the run's result (``final.pt``); the
             others are ``checkpoints/lineage<k>.pt``. Not with a shared network, an opponent
             pool, fixed opponents or a warm start. See :mod:`gamfq_trl.training.population`.
+        alternate_every: the groups take turns to learn, ``alternate_every`` episodes each
+            (0: all learn all the time, the default): while one group learns, the others
+            play with weights that do not change, so the learner meets a partner that
+            stands still (the fixed-partner runs of docs/learning.md transfer, self-play
+            does not). The turn is set by the episodes done before each collector batch
+            (the task's first group first); each record names it (``learning_group``).
+            Still self-play: every group learns, in turn. Not with a shared network, an
+            opponent pool or fixed opponents.
     """
 
     episodes: int = 400
@@ -129,6 +137,7 @@ class TrainConfig:
     snapshot_every: int = 50
     fixed_opponents: dict[str, Any] = field(default_factory=dict)
     population: int = 1
+    alternate_every: int = 0
 
 
 def algo_schema(name: str) -> type:

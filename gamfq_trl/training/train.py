@@ -169,6 +169,12 @@ def validate_config(cfg: DictConfig) -> None:
         use_shared_network(cfg),
         bool(int(t.opponent_pool) or t.pool_from),
     )
+    check_alternation(
+        int(t.alternate_every),
+        use_shared_network(cfg),
+        bool(int(t.opponent_pool) or t.pool_from),
+        bool(t.get("fixed_opponents")),
+    )
     check_population(
         int(t.population),
         use_shared_network(cfg),
@@ -176,6 +182,30 @@ def validate_config(cfg: DictConfig) -> None:
         bool(t.get("fixed_opponents")),
         bool(t.init_from) and not t.resume,
     )
+
+
+def check_alternation(every: int, shared_network: bool, pool: bool, fixed: bool) -> None:
+    """One-line errors for a ``train.alternate_every`` that cannot work with the others."""
+    if every < 0:
+        raise ValueError(f"train.alternate_every={every} must be >= 0 (0: every group learns)")
+    if not every:
+        return
+    clashes = {
+        "a network shared by both groups (train.shared_network, on by default for battle "
+        "tasks; set train.shared_network=false)": shared_network,
+        "an opponent pool (train.opponent_pool / train.pool_from)": pool,
+        "fixed opponents (train.fixed_opponents)": fixed,
+    }
+    for what, on in clashes.items():
+        if on:
+            raise ValueError(f"train.alternate_every={every} does not combine with {what}")
+
+
+def learning_group(groups: list[str], episodes: int, every: int) -> str | None:
+    """``train.alternate_every``: the one group that learns after ``episodes`` episodes (the
+    groups take turns of ``every`` episodes, in the task's order), or ``None`` (``every=0``:
+    all learn)."""
+    return groups[(episodes // every) % len(groups)] if every else None
 
 
 def snapshot_name(episode: int) -> str:
@@ -607,7 +637,7 @@ class SelfPlayTraining:
         episode's record. SIGTERM / SIGINT save ``last.pt`` at the batch's end and raise
         :class:`TrainingInterrupted`."""
         t, counters = self.cfg.train, self.counters
-        total = int(t.episodes)
+        total, alternate = int(t.episodes), int(t.alternate_every)
         bar = tqdm(total=total, initial=counters["episodes"], desc="episodes", dynamic_ncols=True)
         self.set_progress()
         stop = StopSignals().install()  # SIGTERM / SIGINT: checkpoint at the batch end, then stop
@@ -617,8 +647,14 @@ class SelfPlayTraining:
                     break
                 counters["env_steps"] += batch.numel()
                 opponent = self.pool.opponent if self.pool is not None else None
-                # neither a snapshot nor a fixed team learns
-                learners = [g for g in self.agents if g != opponent and g not in self.fixed]
+                # neither a snapshot nor a fixed team learns, nor (train.alternate_every) a
+                # group whose turn it is not
+                turn = learning_group(list(self.agents), counters["episodes"], alternate)
+                learners = [
+                    g
+                    for g in self.agents
+                    if g != opponent and g not in self.fixed and turn in (None, g)
+                ]
                 n_step, gamma = int(t.n_step), float(self.cfg.algo.gamma)
                 # what is learned from: the batch with team-mixed and distance-shaped rewards
                 # (the logs keep the env's own rewards)
@@ -629,7 +665,7 @@ class SelfPlayTraining:
                 extend_buffers(self.buffers, self.agents, signal, learners, n_step, gamma)
                 losses = learn(self.agents, signal, self.buffers, self.cfg, counters, learners)
                 self.loss_log = losses or self.loss_log
-                pool_due, checkpoint_due = self.log_episodes(batch, opponent, bar)
+                pool_due, checkpoint_due = self.log_episodes(batch, opponent, bar, turn)
                 self.next_batch(pool_due)
                 done = counters["episodes"] >= total
                 if checkpoint_due or done or stop.signum is not None:
@@ -651,9 +687,12 @@ class SelfPlayTraining:
         self.finish()
         return self.last
 
-    def log_episodes(self, batch, opponent: str | None, bar: tqdm) -> tuple[bool, bool]:
+    def log_episodes(
+        self, batch, opponent: str | None, bar: tqdm, turn: str | None = None
+    ) -> tuple[bool, bool]:
         """Write a record for each episode that ended in ``batch`` (its metrics, the batch's
-        losses and policy statistics, counters; ``opponent``: the group a snapshot played),
+        losses and policy statistics, counters; ``opponent``: the group a snapshot played;
+        ``turn``: the one group that learned from the batch, ``train.alternate_every``),
         evaluating and keeping a policy snapshot at the episodes where they are due. Returns
         whether an opponent-pool snapshot and a ``last.pt`` checkpoint are due."""
         t, counters = self.cfg.train, self.counters
@@ -667,6 +706,8 @@ class SelfPlayTraining:
             rec.update(stats)
             if self.population.size > 1:
                 rec.update({f"{g}/lineage": k for g, k in self.population.current.items()})
+            if turn is not None:
+                rec["learning_group"] = turn
             rec.update(self.loss_log)
             rec.update(
                 episode=ep,
