@@ -42,7 +42,7 @@ from torch import nn
 
 from gamfq_trl.algorithms import GroupAgent
 
-__all__ = ["LineageSwitch", "Population", "check_population", "lineage_name"]
+__all__ = ["LineageSwitch", "Population", "check_population", "lineage_name", "reject_clashes"]
 
 
 def lineage_name(k: int) -> str:
@@ -58,6 +58,14 @@ def check_population(
         raise ValueError(f"train.population={size} must be >= 1 (1: one lineage, plain self-play)")
     if size == 1:
         return
+    reject_clashes(f"train.population={size}", shared_network, pool, fixed, init_from)
+
+
+def reject_clashes(
+    option: str, shared_network: bool, pool: bool, fixed: bool, init_from: bool = False
+) -> None:
+    """The one-line error for ``option`` (e.g. ``"train.population=3"``) set together with
+    an option it does not combine with: the first of those that is on."""
     clashes = {
         "a network shared by both groups (train.shared_network, on by default for battle "
         "tasks; set train.shared_network=false)": shared_network,
@@ -67,7 +75,7 @@ def check_population(
     }
     for what, on in clashes.items():
         if on:
-            raise ValueError(f"train.population={size} does not combine with {what}")
+            raise ValueError(f"{option} does not combine with {what}")
 
 
 class LineageSwitch(TensorDictModuleBase):

@@ -52,7 +52,12 @@ from gamfq_trl.training.logging import make_logger
 from gamfq_trl.training.nstep import n_step_transitions
 from gamfq_trl.training.opponent_pool import OpponentPool, SwitchablePolicy
 from gamfq_trl.training.pool_from import pool_checkpoints, pool_members
-from gamfq_trl.training.population import Population, check_population, lineage_name
+from gamfq_trl.training.population import (
+    Population,
+    check_population,
+    lineage_name,
+    reject_clashes,
+)
 from gamfq_trl.training.run_state import (
     StopSignals,
     TrainingInterrupted,
@@ -188,17 +193,8 @@ def check_alternation(every: int, shared_network: bool, pool: bool, fixed: bool)
     """One-line errors for a ``train.alternate_every`` that cannot work with the others."""
     if every < 0:
         raise ValueError(f"train.alternate_every={every} must be >= 0 (0: every group learns)")
-    if not every:
-        return
-    clashes = {
-        "a network shared by both groups (train.shared_network, on by default for battle "
-        "tasks; set train.shared_network=false)": shared_network,
-        "an opponent pool (train.opponent_pool / train.pool_from)": pool,
-        "fixed opponents (train.fixed_opponents)": fixed,
-    }
-    for what, on in clashes.items():
-        if on:
-            raise ValueError(f"train.alternate_every={every} does not combine with {what}")
+    if every:
+        reject_clashes(f"train.alternate_every={every}", shared_network, pool, fixed)
 
 
 def learning_group(groups: list[str], episodes: int, every: int) -> str | None:
