@@ -1,0 +1,151 @@
+"""Predator-prey in two phases, with no scripted team in training (docs/learning.md,
+"Against the finished lineages of their own run").
+
+    python scripts/pp_two_phase.py --root runs/pp_two_phase --seed 0 --jobs 2
+    python scripts/pp_compare.py runs/pp_two_phase/team_s0 --opponent scripted --rounds 200 --horizon 10
+
+1. ``phase1_s<seed>``: self-play, ``--lineages`` lineages per group trained together
+   (``train.population``) with the groups taking turns of ``--turn`` episodes to learn
+   (``train.alternate_every``), ``--phase1-episodes`` episodes.
+2. ``prey_s<seed>`` and ``predator_s<seed>``: each group trained from scratch against the
+   other group's finished phase-1 lineages, played greedily as a fixed mix
+   (``train.fixed_opponents``), ``--phase2-episodes`` episodes each; with ``--jobs 2`` the
+   two train at once.
+3. ``team_s<seed>``: the phase-2 predators and prey as one run (``scripts/compose_team.py``),
+   for face-offs and ``pp_compare.py``.
+
+Measured on this 2-core CPU (2 seeds, the defaults below): the second-phase prey keep
+0.104-0.110 alive at 10 steps against the ``scripted`` predators (the ``scripted`` prey
+0.088), the second-phase predators catch 0.97+ of the ``scripted`` prey within 10 steps (the
+``scripted`` predators 0.912). Phase 1 takes about an hour here, each phase-2 run 25-50 min.
+
+Every run resumes: run the same command again after an interruption (phase 1 keeps no replay
+buffer in ``last.pt``, ~7 GB with three lineages, so its resume is not exact; the phase-2
+runs' is). Hydra overrides after ``--`` go to every run (they win over the script's).
+``--dry-run`` prints the commands. Bad input fails with a one-line error and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from ablate import train_run  # noqa: E402  (the resumable runner of the ablations)
+
+GROUPS = ("predator", "prey")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Command-line options."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--root", default="runs/pp_two_phase", help="where the runs go")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lineages", type=int, default=3, help="phase 1: train.population")
+    p.add_argument("--turn", type=int, default=300, help="phase 1: train.alternate_every")
+    p.add_argument("--phase1-episodes", type=int, default=9000)
+    p.add_argument("--phase2-episodes", type=int, default=9000)
+    p.add_argument("--jobs", type=int, default=1, help="phase-2 runs trained at once (1 or 2)")
+    p.add_argument("--dry-run", action="store_true", help="print the commands, train nothing")
+    p.add_argument("overrides", nargs="*", help="Hydra overrides for every run (after --)")
+    args = p.parse_args(argv)
+    for name in ("lineages", "turn", "phase1_episodes", "phase2_episodes"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
+    if args.lineages < 2:
+        p.error(f"--lineages={args.lineages} must be >= 2 (phase 2 plays a mix of lineages)")
+    if args.jobs not in (1, 2):
+        p.error(f"--jobs={args.jobs} must be 1 or 2 (there are two phase-2 runs)")
+    return args
+
+
+def phase1_overrides(args: argparse.Namespace) -> list[str]:
+    """Phase 1: a self-play population taking turns."""
+    return [
+        "env=predator_prey",
+        f"train.population={args.lineages}",
+        f"train.alternate_every={args.turn}",
+        f"train.episodes={args.phase1_episodes}",
+        f"train.exploration_episodes={30 * args.lineages}",  # 30 of each lineage's own
+        f"train.snapshot_every={max(1, args.phase1_episodes // 6)}",
+        f"train.checkpoint_every={args.turn}",
+        "train.checkpoint_buffer=false",
+        *args.overrides,
+    ]
+
+
+def lineage_files(phase1: Path, lineages: int) -> list[Path]:
+    """The finished lineages of a phase-1 run: ``final.pt`` (lineage 0) and ``lineage<k>.pt``."""
+    ckpt = phase1 / "checkpoints"
+    return [ckpt / "final.pt", *(ckpt / f"lineage{k}.pt" for k in range(1, lineages))]
+
+
+def phase2_overrides(args: argparse.Namespace, learner: str, phase1: Path) -> list[str]:
+    """Phase 2: ``learner`` from scratch against the other group's phase-1 lineages."""
+    other = next(g for g in GROUPS if g != learner)
+    mix = ",".join(str(f) for f in lineage_files(phase1, args.lineages))
+    return [
+        "env=predator_prey",
+        f"+train.fixed_opponents.{other}=[{mix}]",
+        f"train.episodes={args.phase2_episodes}",
+        "train.exploration_episodes=100",
+        f"train.snapshot_every={max(1, args.phase2_episodes // 6)}",
+        "train.checkpoint_every=500",
+        *args.overrides,
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train what is not finished, compose the team; return the exit code."""
+    args = parse_args(argv)
+    root = Path(args.root).resolve()
+    phase1 = root / f"phase1_s{args.seed}"
+    learners = {g: root / f"{g}_s{args.seed}" for g in GROUPS}
+    team = root / f"team_s{args.seed}"
+    if args.dry_run:  # what ablate.train_run runs (it adds the seed, run dir and logging)
+        plan = [(phase1, phase1_overrides(args))]
+        plan += [(run, phase2_overrides(args, g, phase1)) for g, run in learners.items()]
+        for run, overrides in plan:
+            extra = [f"seed={args.seed}", "logger=none", "train.threads=1"]
+            extra += [f"hydra.run.dir={run}", "train.eval_every=0"]
+            print("$ python scripts/train.py " + shlex.join([*overrides, *extra]))
+        sources = " ".join(f"{g}={learners[g]}" for g in GROUPS)
+        print(f"$ python scripts/compose_team.py {team} {sources}")
+        return 0
+    from gamfq_trl.evaluation.compose import compose_team
+    from gamfq_trl.evaluation.runs import RunError
+
+    try:
+        print(f"phase 1: {phase1}", flush=True)
+        train_run(phase1, phase1_overrides(args), args.seed)
+        missing = [f for f in lineage_files(phase1, args.lineages) if not f.is_file()]
+        if missing:
+            raise RuntimeError(
+                f"{phase1} has no {missing[0].name}: was it trained with "
+                f"train.population={args.lineages}?"
+            )
+        print(f"phase 2: {', '.join(str(r) for r in learners.values())}", flush=True)
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            futures = [
+                pool.submit(train_run, run, phase2_overrides(args, g, phase1), args.seed)
+                for g, run in learners.items()
+            ]
+            for f in futures:
+                f.result()
+        if not (team / "checkpoints" / "final.pt").is_file():
+            compose_team({g: learners[g] for g in GROUPS}, team)
+    except (RuntimeError, RunError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"team: {team} (python scripts/pp_compare.py {team} --opponent scripted)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""``scripts/pp_two_phase.py``: phase-1 population, phase-2 responses, one composed team."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import load_script, tiny
+
+from gamfq_trl.evaluation.runs import load_run
+
+SMALL = ["algo.hidden=16", "algo.gat_hidden=16"]
+
+
+def test_two_phases_train_against_the_other_groups_lineages_and_compose(tmp_path):
+    script = load_script("pp_two_phase")
+    argv = ["--root", str(tmp_path), "--lineages", "2", "--turn", "1"]
+    argv += ["--phase1-episodes", "2", "--phase2-episodes", "2", "--jobs", "2"]
+    argv += ["--", *tiny("predator_prey"), *SMALL]
+    assert script.main(argv) == 0
+    phase1 = tmp_path / "phase1_s0" / "checkpoints"
+    assert (phase1 / "final.pt").is_file() and (phase1 / "lineage1.pt").is_file()
+    for learner, other in (("prey", "predator"), ("predator", "prey")):
+        state = torch.load(
+            tmp_path / f"{learner}_s0" / "checkpoints" / "final.pt", weights_only=False
+        )
+        mix = state["config"]["train"]["fixed_opponents"][other]
+        assert mix == [str(phase1 / "final.pt"), str(phase1 / "lineage1.pt")]
+    team = load_run(tmp_path / "team_s0")
+    for group in ("predator", "prey"):
+        want = load_run(tmp_path / f"{group}_s0").agents[group].loss.state_dict()
+        got = team.agents[group].loss.state_dict()
+        assert all(torch.equal(got[k], v) for k, v in want.items())
+    stamp = (tmp_path / "prey_s0" / "checkpoints" / "final.pt").stat().st_mtime_ns
+    assert script.main(argv) == 0  # finished runs are skipped, not retrained
+    assert (tmp_path / "prey_s0" / "checkpoints" / "final.pt").stat().st_mtime_ns == stamp
+
+
+@pytest.mark.parametrize("bad", [["--jobs", "3"], ["--lineages", "1"], ["--turn", "0"]])
+def test_bad_options_fail_before_training(tmp_path, bad):
+    script = load_script("pp_two_phase")
+    with pytest.raises(SystemExit) as exit_:
+        script.main(["--root", str(tmp_path), *bad])
+    assert exit_.value.code == 2 and not any(tmp_path.iterdir())
+
+
+def test_dry_run_prints_the_three_commands(tmp_path, capsys):
+    script = load_script("pp_two_phase")
+    assert script.main(["--root", str(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "train.population=3" in out and "train.alternate_every=300" in out
+    assert "+train.fixed_opponents.predator=[" in out and "+train.fixed_opponents.prey=[" in out
+    assert not any(tmp_path.iterdir())
