@@ -16,8 +16,9 @@
 
 Measured on this 2-core CPU (2 seeds, the defaults below): the second-phase prey keep
 0.104-0.110 alive at 10 steps against the ``scripted`` predators (the ``scripted`` prey
-0.088), the second-phase predators catch 0.97+ of the ``scripted`` prey within 10 steps (the
-``scripted`` predators 0.912). Phase 1 takes about an hour here, each phase-2 run 25-50 min.
+0.088; intervals touching), the second-phase predators catch 0.988-0.993 of the ``scripted``
+prey within 10 steps (the ``scripted`` predators 0.912; intervals far apart). Phase 1 takes
+about an hour here, each phase-2 run 25-50 min.
 
 Every run resumes: run the same command again after an interruption (phase 1 keeps no replay
 buffer in ``last.pt``, ~7 GB with three lineages, so its resume is not exact; the phase-2
