@@ -113,12 +113,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 STOPPED_BY = {128 + signal.SIGTERM: "SIGTERM", 128 + signal.SIGINT: "SIGINT"}
 
 
+def train_arguments(run_dir: Path, overrides: list[str], seed: int) -> list[str]:
+    """The ``scripts/train.py`` arguments :func:`train_run` starts a run with (one thread,
+    no logger, no in-training evaluation, the run directory)."""
+    args = [*overrides, f"seed={seed}", "logger=none", "train.threads=1"]
+    return [*args, f"hydra.run.dir={run_dir}", "train.eval_every=0"]
+
+
 def train_run(run_dir: Path, overrides: list[str], seed: int) -> float:
     """Train (or resume, or skip) one run; return its training wall time in seconds."""
     ckpt = run_dir / "checkpoints"
     if not (ckpt / "final.pt").exists():
-        args = [*overrides, f"seed={seed}", "logger=none", "train.threads=1"]
-        args += [f"hydra.run.dir={run_dir}", "train.eval_every=0"]
+        args = train_arguments(run_dir, overrides, seed)
         if (ckpt / "last.pt").exists():
             args.append(f"train.resume={run_dir}")
         run_dir.mkdir(parents=True, exist_ok=True)

@@ -38,9 +38,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from ablate import train_run  # noqa: E402  (the resumable runner of the ablations)
+from ablate import train_arguments, train_run  # noqa: E402  (the ablations' resumable runner)
 
-GROUPS = ("predator", "prey")
+from gamfq_trl.evaluation.opponents import TASK_GROUPS  # noqa: E402
+from gamfq_trl.training.population import lineage_name  # noqa: E402
+
+GROUPS = TASK_GROUPS["predator_prey"]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -84,7 +87,7 @@ def phase1_overrides(args: argparse.Namespace) -> list[str]:
 def lineage_files(phase1: Path, lineages: int) -> list[Path]:
     """The finished lineages of a phase-1 run: ``final.pt`` (lineage 0) and ``lineage<k>.pt``."""
     ckpt = phase1 / "checkpoints"
-    return [ckpt / "final.pt", *(ckpt / f"lineage{k}.pt" for k in range(1, lineages))]
+    return [ckpt / "final.pt", *(ckpt / f"{lineage_name(k)}.pt" for k in range(1, lineages))]
 
 
 def phase2_overrides(args: argparse.Namespace, learner: str, phase1: Path) -> list[str]:
@@ -109,13 +112,12 @@ def main(argv: list[str] | None = None) -> int:
     phase1 = root / f"phase1_s{args.seed}"
     learners = {g: root / f"{g}_s{args.seed}" for g in GROUPS}
     team = root / f"team_s{args.seed}"
-    if args.dry_run:  # what ablate.train_run runs (it adds the seed, run dir and logging)
+    if args.dry_run:
         plan = [(phase1, phase1_overrides(args))]
         plan += [(run, phase2_overrides(args, g, phase1)) for g, run in learners.items()]
         for run, overrides in plan:
-            extra = [f"seed={args.seed}", "logger=none", "train.threads=1"]
-            extra += [f"hydra.run.dir={run}", "train.eval_every=0"]
-            print("$ python scripts/train.py " + shlex.join([*overrides, *extra]))
+            train_args = train_arguments(run, overrides, args.seed)
+            print("$ python scripts/train.py " + shlex.join(train_args))
         sources = " ".join(f"{g}={learners[g]}" for g in GROUPS)
         print(f"$ python scripts/compose_team.py {team} {sources}")
         return 0

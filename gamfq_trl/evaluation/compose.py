@@ -24,10 +24,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from gamfq_trl.training.checkpoint import read_checkpoint, write_atomic
+from gamfq_trl.training.checkpoint import write_atomic
 
 from .opponents import TASK_GROUPS
-from .runs import RunError, _resolve_checkpoint
+from .runs import RunError, read_run_checkpoint
 
 __all__ = ["compose_team", "parse_group_sources"]
 
@@ -62,15 +62,7 @@ def compose_team(
         raise RunError("no groups given (expected GROUP=RUN for every group of the task)")
     states, ckpts = {}, {}
     for group, path in sources.items():
-        ckpt = _resolve_checkpoint(Path(path), which)
-        try:
-            states[group] = read_checkpoint(ckpt)
-        except (ValueError, FileNotFoundError) as err:
-            raise RunError(str(err).splitlines()[0]) from None
-        ckpts[group] = ckpt
-        config = states[group].get("config")
-        if not isinstance(config, dict) or "env" not in config or "algo" not in config:
-            raise RunError(f"{ckpt}: checkpoint has no 'config' with 'env' and 'algo' sections")
+        ckpts[group], states[group] = read_run_checkpoint(path, which)
     first = next(iter(sources))
     config = states[first]["config"]
     task = config["env"].get("task")

@@ -33,6 +33,7 @@ __all__ = [
     "eval_env_options",
     "find_run_dirs",
     "load_run",
+    "read_run_checkpoint",
     "save_policy",
 ]
 
@@ -149,6 +150,24 @@ def _resolve_checkpoint(path: Path, which: str) -> Path:
     return ckpt
 
 
+def read_run_checkpoint(path: str | Path, which: str = "final") -> tuple[Path, dict[str, Any]]:
+    """The ``which`` checkpoint of run ``path`` (a run directory or a ``.pt`` file) and its
+    state, with a one-line :class:`RunError` when it is missing, unreadable, or has no
+    config with ``env`` and ``algo`` sections (what :func:`load_run` rebuilds from)."""
+    from gamfq_trl.training.checkpoint import read_checkpoint
+
+    ckpt = _resolve_checkpoint(Path(path), which)
+    try:
+        state = read_checkpoint(ckpt)
+    except (ValueError, FileNotFoundError) as err:
+        msg = _first_line(err).replace(f"{ckpt} ", "")
+        raise RunError(f"{ckpt}: corrupted checkpoint ({msg})") from None
+    config = state.get("config")
+    if not isinstance(config, dict) or "env" not in config or "algo" not in config:
+        raise RunError(f"{ckpt}: checkpoint has no 'config' with 'env' and 'algo' sections")
+    return ckpt, state
+
+
 def load_run(
     path: str | Path, which: str = "final", weights: str | None = None, task: str | None = None
 ) -> LoadedRun:
@@ -166,7 +185,7 @@ def load_run(
     """
     from gamfq_trl.algorithms import build_agent
     from gamfq_trl.envs import make_env
-    from gamfq_trl.training.checkpoint import load_agents, read_checkpoint
+    from gamfq_trl.training.checkpoint import load_agents
     from gamfq_trl.training.weights import EVAL_WEIGHTS, load_target_weights
 
     if weights is not None and weights not in EVAL_WEIGHTS:
@@ -174,16 +193,9 @@ def load_run(
     if str(path) in FIXED_OPPONENTS:
         return LoadedRun(path=None, label=str(path), algo=str(path), task=None)
     path = Path(path)
-    ckpt = _resolve_checkpoint(path, which)
+    ckpt, state = read_run_checkpoint(path, which)
     run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
-    try:
-        state = read_checkpoint(ckpt)
-    except (ValueError, FileNotFoundError) as err:
-        msg = _first_line(err).replace(f"{ckpt} ", "")
-        raise RunError(f"{ckpt}: corrupted checkpoint ({msg})") from None
-    config = state.get("config")
-    if not isinstance(config, dict) or "env" not in config or "algo" not in config:
-        raise RunError(f"{ckpt}: checkpoint has no 'config' with 'env' and 'algo' sections")
+    config = state["config"]
     env_cfg = dict(config["env"])
     algo_cfg = dict(config["algo"])
     required, task = task, env_cfg.get("task")
