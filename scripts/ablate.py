@@ -120,9 +120,36 @@ def train_arguments(run_dir: Path, overrides: list[str], seed: int) -> list[str]
     return [*args, f"hydra.run.dir={run_dir}", "train.eval_every=0"]
 
 
+def _task_overrides(args: list[str]) -> list[str]:
+    """The overrides Hydra records in ``.hydra/overrides.yaml``: all but ``hydra.*`` and the
+    resume path (a resumed run is the same run)."""
+    return sorted(a for a in args if not a.startswith(("hydra.", "train.resume=")))
+
+
+def check_same_run(run_dir: Path, args: list[str]) -> None:
+    """Refuse to skip or resume a run that was started with other overrides: a rerun with a
+    changed command would otherwise reuse (or continue) a different experiment silently."""
+    recorded = run_dir / ".hydra" / "overrides.yaml"
+    if not recorded.is_file():
+        return
+    import yaml
+
+    had = _task_overrides(yaml.safe_load(recorded.read_text()) or [])
+    want = _task_overrides(args)
+    if had != want:
+        extra = sorted(set(want) - set(had)) or "-"
+        missing = sorted(set(had) - set(want)) or "-"
+        raise RuntimeError(
+            f"{run_dir} was started with other overrides (now adds {extra}, drops {missing}): "
+            "pass another root, or delete that run to train it again"
+        )
+
+
 def train_run(run_dir: Path, overrides: list[str], seed: int) -> float:
-    """Train (or resume, or skip) one run; return its training wall time in seconds."""
+    """Train (or resume, or skip) one run; return its training wall time in seconds. A run
+    whose recorded overrides differ from these fails with a one-line error instead."""
     ckpt = run_dir / "checkpoints"
+    check_same_run(run_dir, train_arguments(run_dir, overrides, seed))
     if not (ckpt / "final.pt").exists():
         args = train_arguments(run_dir, overrides, seed)
         if (ckpt / "last.pt").exists():
@@ -243,9 +270,13 @@ def main(argv: list[str] | None = None) -> int:
         runs[variant].append(run_dir)
         print(f"done {variant} seed {seed} ({time.time() - t0:.0f} s)", flush=True)
 
-    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        for fut in [pool.submit(one, j) for j in jobs]:
-            fut.result()
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            for fut in [pool.submit(one, j) for j in jobs]:
+                fut.result()
+    except RuntimeError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if args.train_only:
         return 0
     # the table pools every scored seed of a variant, also those of earlier invocations

@@ -14,11 +14,13 @@
 3. ``team_s<seed>``: the phase-2 predators and prey as one run (``scripts/compose_team.py``),
    for face-offs and ``pp_compare.py``.
 
-Measured on this 2-core CPU (2 seeds, the defaults below): the second-phase prey keep
-0.104-0.110 alive at 10 steps against the ``scripted`` predators (the ``scripted`` prey
-0.088; intervals touching), the second-phase predators catch 0.988-0.993 of the ``scripted``
-prey within 10 steps (the ``scripted`` predators 0.912; intervals far apart). Phase 1 takes
-about an hour here, each phase-2 run 25-50 min.
+This is what ``bash scripts/run.sh env=predator_prey`` trains (``scripts/default_run.py``).
+Measured on this 2-core CPU (2 seeds, the defaults below, 1000 rounds on fresh worlds,
+``pp_compare.py TEAM --opponent scripted --rounds 1000 --horizon 10 --seed 2``): the
+composed teams' prey keep 0.101 / 0.095 alive at 10 steps against the ``scripted``
+predators (the ``scripted`` prey 0.077), their predators catch 0.992 / 0.991 of the
+``scripted`` prey within 10 steps (the ``scripted`` predators 0.923); 95% intervals apart in
+both. Phase 1 takes about an hour here, each phase-2 run 25-50 min.
 
 Every run resumes: run the same command again after an interruption (phase 1 keeps no replay
 buffer in ``last.pt``, ~7 GB with three lineages, so its resume is not exact; the phase-2
@@ -50,7 +52,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--root", default="runs/pp_two_phase", help="where the runs go")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="default 0; or seed=N after --")
     p.add_argument("--lineages", type=int, default=3, help="phase 1: train.population")
     p.add_argument("--turn", type=int, default=300, help="phase 1: train.alternate_every")
     p.add_argument("--phase1-episodes", type=int, default=9000)
@@ -59,6 +61,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--dry-run", action="store_true", help="print the commands, train nothing")
     p.add_argument("overrides", nargs="*", help="Hydra overrides for every run (after --)")
     args = p.parse_args(argv)
+    args.overrides = _own_overrides(p, args)
     for name in ("lineages", "turn", "phase1_episodes", "phase2_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
@@ -67,6 +70,31 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.jobs not in (1, 2):
         p.error(f"--jobs={args.jobs} must be 1 or 2 (there are two phase-2 runs)")
     return args
+
+
+def _own_overrides(p: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """The overrides passed on to every run: ``seed=N`` becomes ``--seed``, ``env=predator_prey``
+    is implied (so ``scripts/run.sh env=predator_prey ...`` can hand its arguments over), and
+    what the recipe sets itself (another task, the run directories) is refused."""
+    kept = []
+    for override in args.overrides:
+        key, _, value = override.partition("=")
+        if key == "seed":
+            if not value.lstrip("-").isdigit():
+                p.error(f"{override}: the seed must be an integer")
+            if args.seed is not None and args.seed != int(value):
+                p.error(f"{override} contradicts --seed {args.seed}")
+            args.seed = int(value)
+        elif key == "env":
+            if value != "predator_prey":
+                p.error(f"{override}: this recipe trains predator_prey only")
+        elif key.startswith(("hydra.", "train.resume")):
+            p.error(f"{override}: the recipe places and resumes its runs itself (use --root)")
+        else:
+            kept.append(override)
+    if args.seed is None:
+        args.seed = 0
+    return kept
 
 
 def phase1_overrides(args: argparse.Namespace) -> list[str]:

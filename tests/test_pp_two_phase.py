@@ -50,3 +50,31 @@ def test_dry_run_prints_the_three_commands(tmp_path, capsys):
     assert "train.population=3" in out and "train.alternate_every=300" in out
     assert "+train.fixed_opponents.predator=[" in out and "+train.fixed_opponents.prey=[" in out
     assert not any(tmp_path.iterdir())
+
+
+def test_seed_and_task_overrides_are_taken_not_duplicated(tmp_path, capsys):
+    script = load_script("pp_two_phase")
+    argv = ["--root", str(tmp_path), "--dry-run", "--", "env=predator_prey", "seed=3", "algo=mfq"]
+    assert script.main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and "phase1_s3" in lines[0] and "team_s3" in lines[3]
+    for line in lines[:3]:
+        assert line.count("env=predator_prey") == 1 and line.count("seed=") == 1
+        assert "seed=3" in line and "algo=mfq" in line
+
+
+@pytest.mark.parametrize(
+    ("bad", "says"),
+    [
+        (["--", "env=battle"], "trains predator_prey only"),
+        (["--seed", "1", "--", "seed=2"], "contradicts --seed 1"),
+        (["--", "seed=x"], "must be an integer"),
+        (["--", "hydra.run.dir=/tmp/elsewhere"], "use --root"),
+    ],
+)
+def test_overrides_the_recipe_sets_itself_fail_in_one_line(tmp_path, capsys, bad, says):
+    script = load_script("pp_two_phase")
+    with pytest.raises(SystemExit) as exit_:
+        script.main(["--root", str(tmp_path), *bad])
+    assert exit_.value.code == 2 and says in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())

@@ -85,3 +85,27 @@ def test_train_run_tells_a_stopped_run_from_a_failed_one(tmp_path, monkeypatch, 
     )
     with pytest.raises(RuntimeError, match=says):
         script.train_run(tmp_path / "run", [], seed=0)
+
+
+def test_train_run_refuses_a_run_started_with_other_overrides(tmp_path, monkeypatch):
+    import subprocess
+
+    script = _script("ablate")
+    calls = []
+    monkeypatch.setattr(
+        script.subprocess,
+        "run",
+        lambda cmd, **kw: calls.append(cmd) or subprocess.CompletedProcess(cmd, 0),
+    )
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    recorded = script._task_overrides(script.train_arguments(run, ["algo=mfq"], seed=0))
+    (run / ".hydra" / "overrides.yaml").write_text("".join(f"- {a}\n" for a in recorded))
+    (run / "episodes.jsonl").write_text("")
+    script.train_run(run, ["algo=mfq"], seed=0)  # the same run: trained (resumed) as asked
+    assert len(calls) == 1
+    with pytest.raises(RuntimeError, match=r"adds \['algo=gamfq'\], drops \['algo=mfq'\]"):
+        script.train_run(run, ["algo=gamfq"], seed=0)
+    with pytest.raises(RuntimeError, match=r"adds \['seed=1'\]"):
+        script.train_run(run, ["algo=mfq"], seed=1)
+    assert len(calls) == 1  # refused before anything ran
