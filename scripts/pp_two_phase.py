@@ -133,6 +133,33 @@ def phase2_overrides(args: argparse.Namespace, learner: str, phase1: Path) -> li
     ]
 
 
+def preflight(args: argparse.Namespace, phase1: Path) -> str | None:
+    """Compose phase 1's config as ``train.py`` will, build its env and networks, and return
+    the one-line error, if any: a bad override, or a policy with carried state (an LSTM with
+    ``algo.recurrent=true``, POMFQ's Dirichlet counts), whose lineages phase 2 could not play
+    as fixed opponents, fails now and not after phase 1's hour."""
+    import torch
+    from train import compose_config  # scripts/train.py
+
+    from gamfq_trl.envs import make_env
+    from gamfq_trl.training.train import build_agents, env_options
+
+    cfg = compose_config(train_arguments(phase1, phase1_overrides(args), args.seed))
+    if isinstance(cfg, str):
+        return cfg
+    try:
+        agents = build_agents(make_env(**env_options(cfg)), cfg, torch.device("cpu"))
+    except ValueError as err:
+        return str(err).splitlines()[0]
+    if any(agent.primers for agent in agents.values()):
+        return (
+            f"algo={cfg.algo.name} carries state from step to step (an LSTM or POMFQ's "
+            "Dirichlet counts): phase 2 plays phase 1's lineages as fixed opponents, which "
+            "such a policy cannot be yet (use a feed-forward algorithm: gamfq, mfq, mfac, iql)"
+        )
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Train what is not finished, compose the team; return the exit code."""
     args = parse_args(argv)
@@ -152,6 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     from gamfq_trl.evaluation.compose import compose_team
     from gamfq_trl.evaluation.runs import RunError
 
+    problem = preflight(args, phase1)
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     try:
         print(f"phase 1: {phase1}", flush=True)
         train_run(phase1, phase1_overrides(args), args.seed)

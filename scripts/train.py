@@ -41,12 +41,9 @@ def _one_line(err: BaseException) -> str:
     return "; ".join(lines)
 
 
-def precheck(argv: list[str]) -> str | None:
-    """Compose the config from the command line's overrides as Hydra will (single runs only;
-    ``hydra.*`` overrides and flags are left to Hydra) and return the one-line error, if any,
-    so that a bad override (``algo=nosuch``, ``algo.lr=abc``) fails before Hydra starts."""
-    if any(a.startswith("-") for a in argv):  # -m sweeps, --cfg, --help: Hydra's own paths
-        return None
+def compose_config(argv: list[str]) -> DictConfig | str:
+    """The config a single run of these command-line overrides trains with (``hydra.*``
+    overrides are left out), or the one-line composition error."""
     overrides = [a for a in argv if not a.lstrip("+~").startswith(("hydra.", "hydra/"))]
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
@@ -54,10 +51,19 @@ def precheck(argv: list[str]) -> str | None:
 
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            compose("config", overrides=overrides)
+            return compose("config", overrides=overrides)
     except (HydraException, OmegaConfBaseException) as err:
         return _one_line(err)
-    return None
+
+
+def precheck(argv: list[str]) -> str | None:
+    """Compose the config from the command line's overrides as Hydra will (single runs only;
+    flags are left to Hydra) and return the one-line error, if any, so that a bad override
+    (``algo=nosuch``, ``algo.lr=abc``) fails before Hydra starts."""
+    if any(a.startswith("-") for a in argv):  # -m sweeps, --cfg, --help: Hydra's own paths
+        return None
+    cfg = compose_config(argv)
+    return cfg if isinstance(cfg, str) else None
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")

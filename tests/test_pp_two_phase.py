@@ -78,3 +78,19 @@ def test_overrides_the_recipe_sets_itself_fail_in_one_line(tmp_path, capsys, bad
         script.main(["--root", str(tmp_path), *bad])
     assert exit_.value.code == 2 and says in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("bad", "says"),
+    [
+        ("algo=pomfq", "algo=pomfq carries state"),
+        ("algo.recurrent=true", "carries state"),
+        ("algo.lr=abc", "algo.lr"),
+        ("env.map_size=-3", "map_size=-3"),
+    ],
+)
+def test_what_phase_two_could_not_train_fails_before_phase_one(tmp_path, capsys, bad, says):
+    script = load_script("pp_two_phase")
+    assert script.main(["--root", str(tmp_path), "--", bad]) == 2
+    assert says in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
