@@ -20,7 +20,8 @@ Measured on this 2-core CPU (2 seeds, the defaults below, 1000 rounds on fresh w
 composed teams' prey keep 0.101 / 0.095 alive at 10 steps against the ``scripted``
 predators (the ``scripted`` prey 0.077), their predators catch 0.992 / 0.991 of the
 ``scripted`` prey within 10 steps (the ``scripted`` predators 0.923); 95% intervals apart in
-both. Phase 1 takes about an hour here, each phase-2 run 25-50 min.
+both (on a second set, ``--seed 3``, seed 1's prey touch: 0.091 against 0.080). Phase 1
+takes about an hour here, each phase-2 run 25-50 min.
 
 Every run resumes: run the same command again after an interruption (phase 1 keeps no replay
 buffer in ``last.pt``, ~7 GB with three lineages, so its resume is not exact; the phase-2
