@@ -2,7 +2,7 @@
 "Against the finished lineages of their own run").
 
     python scripts/pp_two_phase.py --root runs/pp_two_phase --seed 0 --jobs 2
-    python scripts/pp_compare.py runs/pp_two_phase/team_s0 --opponent scripted --rounds 200 --horizon 10
+    python scripts/pp_compare.py runs/pp_two_phase/team_s0 --opponent scripted --rounds 1000 --horizon 10
 
 1. ``phase1_s<seed>``: self-play, ``--lineages`` lineages per group trained together
    (``train.population``) with the groups taking turns of ``--turn`` episodes to learn
@@ -206,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     except (RuntimeError, RunError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(f"team: {team} (python scripts/pp_compare.py {team} --opponent scripted)")
+    score = "--opponent scripted --rounds 1000 --horizon 10"  # the prey's lead needs ~1000
+    print(f"team: {team} (score it: python scripts/pp_compare.py {team} {score})")
     return 0
 
 
