@@ -113,11 +113,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 STOPPED_BY = {128 + signal.SIGTERM: "SIGTERM", 128 + signal.SIGINT: "SIGINT"}
 
 
+# what train_run sets unless the overrides do: one thread, no logger, no in-training evaluation
+RUN_DEFAULTS = {"logger": "none", "train.threads": "1", "train.eval_every": "0"}
+
+
 def train_arguments(run_dir: Path, overrides: list[str], seed: int) -> list[str]:
-    """The ``scripts/train.py`` arguments :func:`train_run` starts a run with (one thread,
-    no logger, no in-training evaluation, the run directory)."""
-    args = [*overrides, f"seed={seed}", "logger=none", "train.threads=1"]
-    return [*args, f"hydra.run.dir={run_dir}", "train.eval_every=0"]
+    """The ``scripts/train.py`` arguments :func:`train_run` starts a run with: the overrides,
+    the seed, :data:`RUN_DEFAULTS` for the keys the overrides leave unset, the run directory."""
+    given = {o.split("=", 1)[0] for o in overrides}
+    defaults = [f"{k}={v}" for k, v in RUN_DEFAULTS.items() if k not in given]
+    return [*overrides, f"seed={seed}", *defaults, f"hydra.run.dir={run_dir}"]
 
 
 def _task_overrides(args: list[str]) -> list[str]:

@@ -94,3 +94,11 @@ def test_what_phase_two_could_not_train_fails_before_phase_one(tmp_path, capsys,
     assert script.main(["--root", str(tmp_path), "--", bad]) == 2
     assert says in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_a_logger_given_after_the_dash_dash_wins_over_the_runners_default(tmp_path, capsys):
+    script = load_script("pp_two_phase")
+    assert script.main(["--root", str(tmp_path), "--dry-run", "--", "logger=csv"]) == 0
+    for line in capsys.readouterr().out.splitlines()[:3]:
+        assert "logger=csv" in line and "logger=none" not in line
+        assert "train.threads=1" in line and "train.eval_every=0" in line
