@@ -154,9 +154,9 @@ def train_run(run_dir: Path, overrides: list[str], seed: int) -> float:
     """Train (or resume, or skip) one run; return its training wall time in seconds. A run
     whose recorded overrides differ from these fails with a one-line error instead."""
     ckpt = run_dir / "checkpoints"
-    check_same_run(run_dir, train_arguments(run_dir, overrides, seed))
+    args = train_arguments(run_dir, overrides, seed)
+    check_same_run(run_dir, args)
     if not (ckpt / "final.pt").exists():
-        args = train_arguments(run_dir, overrides, seed)
         if (ckpt / "last.pt").exists():
             args.append(f"train.resume={run_dir}")
         run_dir.mkdir(parents=True, exist_ok=True)

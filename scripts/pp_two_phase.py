@@ -15,13 +15,13 @@
    for face-offs and ``pp_compare.py``.
 
 This is what ``bash scripts/run.sh env=predator_prey`` trains (``scripts/default_run.py``).
-Measured on this 2-core CPU (2 seeds, the defaults below, 1000 rounds on fresh worlds,
+Measured on this 2-core CPU (seeds 0-2, the defaults below, 1000 rounds on fresh worlds,
 ``pp_compare.py TEAM --opponent scripted --rounds 1000 --horizon 10 --seed 2``): the
-composed teams' prey keep 0.101 / 0.095 alive at 10 steps against the ``scripted``
-predators (the ``scripted`` prey 0.077), their predators catch 0.992 / 0.991 of the
+composed teams' prey keep 0.101 / 0.095 / 0.096 alive at 10 steps against the ``scripted``
+predators (the ``scripted`` prey 0.077), their predators catch 0.992 / 0.991 / 0.991 of the
 ``scripted`` prey within 10 steps (the ``scripted`` predators 0.923); 95% intervals apart in
-both (on a second set, ``--seed 3``, seed 1's prey touch: 0.091 against 0.080). Phase 1
-takes about an hour here, each phase-2 run 25-50 min.
+all (on a second set, ``--seed 3``, seed 1's prey touch: 0.091 against 0.080). Phase 1
+takes about an hour here, each phase-2 run 17-50 min.
 
 Every run resumes: run the same command again after an interruption (phase 1 keeps no replay
 buffer in ``last.pt``, ~7 GB with three lineages, so its resume is not exact; the phase-2
